@@ -10,51 +10,22 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 import pytest
 
+from device_helpers import collect, fast_devices, hub_fixture, reader_on, wait_until
 from powersteer.config import Config, DevicesConfig
 from powersteer.core.types import ProbeSample
 from powersteer.devices.loadcell import LoadCellHealth, LoadCellReader
-from powersteer.emulators.hub import TwinHub
 from powersteer.emulators.sensors import LoadCellEmulator
-from powersteer.twin import Twin
 
-FAST = DevicesConfig(reader_silence_timeout_s=0.5, reader_backoff_initial_s=0.05, reader_backoff_max_s=0.2,
-                     loadcell_pinned_samples=10)
+FAST = fast_devices(loadcell_pinned_samples=10)
 D = DevicesConfig()
 
-
-@pytest.fixture(scope="module")
-def twin_hub():
-    tw = Twin(Config(), "static", seed=4)  # twin.loadcell.mode defaults to "saturated" (the seed's cell)
-    h = TwinHub(tw).start()
-    yield tw, h
-    h.stop()
+hub = hub_fixture(seed=4)  # twin.loadcell.mode defaults to "saturated" (the seed's cell)
 
 
 @pytest.fixture
-def link(twin_hub):
-    _, hub = twin_hub
-    emu = LoadCellEmulator(hub).start()
-    rd = LoadCellReader(emu.path, 9600, devices=FAST).start()
-    rd.wait_for_sample(2.0)
-    yield emu, rd
-    rd.stop()
-    emu.close()
-
-
-def wait_until(pred, timeout=2.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.01)
-    raise AssertionError(f"condition not met within {timeout} s")
-
-
-def collect(rd, seconds):
-    rd.poll()
-    time.sleep(seconds)
-    return rd.poll()
+def link(hub):
+    with reader_on(LoadCellEmulator(hub), lambda emu: LoadCellReader(emu.path, 9600, devices=FAST)) as pair:
+        yield pair
 
 
 def test_default_calibration_is_the_healthy_model_inverted():
@@ -82,8 +53,8 @@ def test_round_trip_counts_to_force_on_the_cells_axis(link):
     assert 45.0 <= rate <= 55.0
 
 
-def test_saturated_cell_is_stuck_under_compression(link, twin_hub):
-    tw, hub = twin_hub
+def test_saturated_cell_is_stuck_under_compression(link, hub):
+    tw = hub.twin
     emu, rd = link
     before = collect(rd, 0.3)
     preload = tw.loadcell.preload_n
@@ -102,8 +73,8 @@ def test_saturated_cell_is_stuck_under_compression(link, twin_hub):
     assert rd.verdict is v and "stuck" in rd.last_error and emu.path in rd.last_error
 
 
-def test_saturated_cell_gives_half_the_response_in_tension(link, twin_hub):
-    tw, hub = twin_hub
+def test_saturated_cell_gives_half_the_response_in_tension(link, hub):
+    tw = hub.twin
     _, rd = link
     before = collect(rd, 0.3)
     preload = tw.loadcell.preload_n
@@ -120,8 +91,8 @@ def test_saturated_cell_gives_half_the_response_in_tension(link, twin_hub):
     assert "50 %" in v.reason and "loadcell_gain_n_per_count" in v.reason
 
 
-def test_pinned_output_is_detected_while_running(link, twin_hub):
-    tw, hub = twin_hub
+def test_pinned_output_is_detected_while_running(link, hub):
+    tw = hub.twin
     _, rd = link
     cfg = tw.loadcell.cfg
     old = cfg.saturated_rest_v

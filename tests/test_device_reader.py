@@ -7,6 +7,7 @@ import time
 import numpy as np
 import pytest
 
+import device_helpers
 from powersteer.config import Config, DevicesConfig
 from powersteer.devices.errors import DeviceError
 from powersteer.devices.loadcell import LoadCellReader
@@ -18,13 +19,7 @@ from powersteer.protocols import variense as vp
 
 
 def wait_until(pred, timeout=2.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.005)
-    raise AssertionError(f"condition not met within {timeout} s")
+    return device_helpers.wait_until(pred, timeout, poll_s=0.005)
 
 
 # ------------------------------------------------------------------ specs

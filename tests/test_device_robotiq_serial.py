@@ -10,79 +10,29 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 import pytest
 
-from powersteer.config import Config, DevicesConfig
+from device_helpers import align, collect, fast_devices, hub_fixture, intact, quiet, reader_on, values, wait_until
 from powersteer.devices.robotiq import RobotiqSerialReader
-from powersteer.emulators.hub import TwinHub
 from powersteer.emulators.pty import PtyPort
 from powersteer.emulators.sensors import RobotiqSerialEmulator
 from powersteer.protocols import robotiq as rq
-from powersteer.twin import Twin
 
-FAST = DevicesConfig(reader_silence_timeout_s=0.5, reader_backoff_initial_s=0.05, reader_backoff_max_s=0.2,
-                     robotiq_jam_settle_s=0.02, robotiq_echo_timeout_s=0.3)
+FAST = fast_devices(robotiq_jam_settle_s=0.02, robotiq_echo_timeout_s=0.3)
+
+hub = hub_fixture(seed=2)
 
 
-@pytest.fixture(scope="module")
-def hub():
-    h = TwinHub(Twin(Config(), "static", seed=2)).start()
-    yield h
-    h.stop()
+def open_reader(emu):
+    return RobotiqSerialReader(emu.path, 19200, devices=FAST)
 
 
 @pytest.fixture
 def link(hub):
-    emu = RobotiqSerialEmulator(hub).start()
-    rd = RobotiqSerialReader(emu.path, 19200, devices=FAST).start()
-    rd.wait_for_sample(2.0)
-    yield emu, rd
-    rd.stop()
-    emu.close()
-
-
-class quiet:
-    """The twin's sensor noise off for a block (a static twin then reads exact constants)."""
-
-    def __init__(self, hub):
-        self.hub = hub
-
-    def __enter__(self):
-        self.hub.call(self.hub.twin.set_noise, False)
-        time.sleep(0.05)  # samples already in flight were taken with noise
-
-    def __exit__(self, *exc):
-        self.hub.call(self.hub.twin.set_noise, True)
-
-
-def wait_until(pred, timeout=2.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.01)
-    raise AssertionError(f"condition not met within {timeout} s")
-
-
-def values(samples):
-    return [tuple(s.wrench_sensor.tolist()) for s in samples]
-
-
-def align(got, sent):
-    for i in range(len(sent) - len(got) + 1):
-        if sent[i] == got[0] and sent[i : i + len(got)] == got:
-            return i
-    raise AssertionError(f"the reader's {len(got)} values are not a contiguous run of the {len(sent)} sent")
-
-
-def intact(emu):
-    return [rq.quantize_rtu(h.values) for h in list(emu.history) if h.intact]
+    with reader_on(RobotiqSerialEmulator(hub), open_reader) as pair:
+        yield pair
 
 
 def test_handshake_is_jam_then_start_stream_write_and_stop_jams(hub):
-    emu = RobotiqSerialEmulator(hub).start()
-    rd = RobotiqSerialReader(emu.path, 19200, devices=FAST).start()
-    try:
-        rd.wait_for_sample(2.0)
+    with reader_on(RobotiqSerialEmulator(hub), open_reader) as (emu, rd):
         jam = bytes([0xFF]) * FAST.robotiq_jam_bytes
         start = bytes.fromhex("09 10 01 9A 00 01 02 02 00 CD CA")
         assert bytes(emu.received) == jam + start
@@ -93,17 +43,12 @@ def test_handshake_is_jam_then_start_stream_write_and_stop_jams(hub):
         assert not emu.streaming and emu.jams == 1
         # the echo before the stream was recognised, not counted as garbage
         assert rd.stats.bytes_discarded == 0 and rd.stats.frames_bad == 0
-    finally:
-        rd.stop()
-        emu.close()
 
 
 def test_round_trip_and_rate(link):
     emu, rd = link
-    rd.poll()
-    time.sleep(1.1)
-    got = rd.poll()
-    align(values(got), intact(emu))
+    got = collect(rd, 1.1)
+    align(values(got), intact(emu, rq.quantize_rtu))
     rate = (len(got) - 1) / (got[-1].t - got[0].t)
     assert 90.0 <= rate <= 110.0 and 90.0 <= rd.stats.rate_hz <= 110.0
     assert -5.5 < np.mean([s.wrench_sensor[2] for s in got]) < -4.0
@@ -132,7 +77,7 @@ def test_garbage_bad_crc_and_truncation_exact_counters(link):
     # 8 bytes of a frame + the next frame: one failed CRC window, the 8 bytes discarded, the next frame kept
     assert (s3.frames_bad - s2.frames_bad, s3.bytes_discarded - s2.bytes_discarded) == (1, 8)
     got = values(rd.poll())
-    sent = intact(emu)
+    sent = intact(emu, rq.quantize_rtu)
     i = align(got, sent)
     assert sent[i : i + len(got)] == got  # only the two damaged frames were lost
     assert sum(not h.intact for h in emu.history) == 2
@@ -149,10 +94,8 @@ def test_software_zero(link, hub):
     emu, rd = link
     offset = rd.zero()
     assert offset == rd.zero_offset and offset[2] < -4.0
-    rd.poll()
-    time.sleep(0.3)
-    got = rd.poll()
-    sent = intact(emu)
+    got = collect(rd, 0.3)
+    sent = intact(emu, rq.quantize_rtu)
     restored = [tuple(round(v + o, 3) for v, o in zip(s.wrench_sensor.tolist(), offset, strict=True))
                 for s in got]
     align(restored, [tuple(round(v, 3) for v in s) for s in sent])
@@ -160,9 +103,7 @@ def test_software_zero(link, hub):
     wait_until(lambda: rd.latest().wrench_sensor[2] < -4.0)
     with quiet(hub):
         rd.zero()
-        rd.poll()
-        time.sleep(0.2)
-        after = np.array([s.wrench_sensor for s in rd.poll()])
+        after = np.array([s.wrench_sensor for s in collect(rd, 0.2)])
     assert len(after) >= 15 and (after == 0.0).all()  # noise-free at rest: exactly the zeroed reading
     rd.clear_zero()
 

@@ -12,80 +12,29 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 import pytest
 
-from powersteer.config import Config, DevicesConfig
+from device_helpers import align, collect, fast_devices, hub_fixture, intact, quiet, reader_on, values, wait_until
+from powersteer.config import Config
 from powersteer.devices.errors import DeviceError
 from powersteer.devices.robotiq import RobotiqTcpReader
-from powersteer.emulators.hub import TwinHub
 from powersteer.emulators.sensors import RobotiqTcpEmulator
 from powersteer.protocols import robotiq as rq
-from powersteer.twin import Twin
 
-FAST = DevicesConfig(reader_silence_timeout_s=0.5, reader_backoff_initial_s=0.05, reader_backoff_max_s=0.2)
+FAST = fast_devices()
 
-
-@pytest.fixture(scope="module")
-def hub():
-    h = TwinHub(Twin(Config(), "static", seed=1)).start()
-    yield h
-    h.stop()
+hub = hub_fixture(seed=1)
 
 
 @pytest.fixture
 def link(hub):
-    emu = RobotiqTcpEmulator(hub, port=0, cmd_port=0).start()
-    rd = RobotiqTcpReader("127.0.0.1", emu.port, emu.cmd_port, devices=FAST).start()
-    rd.wait_for_sample(2.0)
-    yield emu, rd
-    rd.stop()
-    emu.close()
-
-
-class quiet:
-    """The twin's sensor noise off for a block (a static twin then reads exact constants)."""
-
-    def __init__(self, hub):
-        self.hub = hub
-
-    def __enter__(self):
-        self.hub.call(self.hub.twin.set_noise, False)
-        time.sleep(0.05)  # samples already in flight were taken with noise
-
-    def __exit__(self, *exc):
-        self.hub.call(self.hub.twin.set_noise, True)
-
-
-def wait_until(pred, timeout=2.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.01)
-    raise AssertionError(f"condition not met within {timeout} s")
-
-
-def values(samples):
-    return [tuple(s.wrench_sensor.tolist()) for s in samples]
-
-
-def align(got, sent):
-    """Index i with sent[i : i + len(got)] == got (the reader saw a contiguous run of what was sent)."""
-    for i in range(len(sent) - len(got) + 1):
-        if sent[i] == got[0] and sent[i : i + len(got)] == got:
-            return i
-    raise AssertionError(f"the reader's {len(got)} values are not a contiguous run of the {len(sent)} sent")
-
-
-def intact(emu):
-    return [rq.quantize_ascii(h.values) for h in list(emu.history) if h.intact]
+    with reader_on(RobotiqTcpEmulator(hub, port=0, cmd_port=0),
+                   lambda emu: RobotiqTcpReader("127.0.0.1", emu.port, emu.cmd_port, devices=FAST)) as pair:
+        yield pair
 
 
 def test_round_trip_values_equal_the_quantised_twin_samples(link):
     emu, rd = link
-    rd.poll()
-    time.sleep(0.4)
-    got = values(rd.poll())
-    sent = intact(emu)
+    got = values(collect(rd, 0.4))
+    sent = intact(emu, rq.quantize_ascii)
     assert len(got) >= 30
     align(got, sent)
     # the tool weight hangs on the un-zeroed sensor: about -4.7 N along the sensor's z at the home pose
@@ -96,9 +45,7 @@ def test_round_trip_values_equal_the_quantised_twin_samples(link):
 
 def test_rate_is_the_twins_100_hz(link):
     emu, rd = link
-    rd.poll()
-    time.sleep(1.1)
-    got = rd.poll()
+    got = collect(rd, 1.1)
     span = got[-1].t - got[0].t
     rate_from_stamps = (len(got) - 1) / span
     assert 90.0 <= rate_from_stamps <= 110.0
@@ -129,7 +76,7 @@ def test_garbage_and_truncation_lose_only_the_bad_frame(link):
     assert after.bytes_discarded - mid.bytes_discarded == cut_len
     # every intact frame after the faults reached the reader, in order
     got = values(rd.poll())
-    sent = intact(emu)
+    sent = intact(emu, rq.quantize_ascii)
     i = align(got, sent)
     assert sent[i : i + len(got)] == got
     assert rd.connected and rd.stats.reconnects == 0
@@ -154,9 +101,7 @@ def test_freeze_repeats_the_last_value(link):
     emu, rd = link
     emu.freeze(True)
     time.sleep(0.05)
-    rd.poll()
-    time.sleep(0.2)
-    got = values(rd.poll())
+    got = values(collect(rd, 0.2))
     emu.freeze(False)
     assert len(got) >= 15 and len(set(got)) == 1
 
@@ -164,16 +109,12 @@ def test_freeze_repeats_the_last_value(link):
 def test_set_zro_zeroes_the_twins_wrist_sensor(link, hub):
     emu, rd = link
     with quiet(hub):
-        rd.poll()
-        time.sleep(0.2)
-        before = np.array([s.wrench_sensor for s in rd.poll()])
+        before = np.array([s.wrench_sensor for s in collect(rd, 0.2)])
         rd.zero()
         wait_until(lambda: emu.zero_commands == 1)
         assert emu.commands == [rq.SET_ZERO_COMMAND]
         time.sleep(0.05)  # samples already in flight (the twin's latency) still carry the old offset
-        rd.poll()
-        time.sleep(0.2)
-        after = np.array([s.wrench_sensor for s in rd.poll()])
+        after = np.array([s.wrench_sensor for s in collect(rd, 0.2)])
     # noise-free and at rest: a constant reading (the tool's weight, -4.71 N along z) before, exactly 0 after
     assert len(before) >= 15 and (before == before[0]).all() and -5.0 < before[0][2] < -4.5
     assert len(after) >= 15 and (after == 0.0).all()

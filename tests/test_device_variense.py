@@ -10,106 +10,55 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 import pytest
 
-from powersteer.config import Config, DevicesConfig
+from device_helpers import align, collect, fast_devices, hub_fixture, intact, quiet, reader_on, values, wait_until
 from powersteer.devices.errors import DeviceError
 from powersteer.devices.variense import VarienseReader
-from powersteer.emulators.hub import TwinHub
 from powersteer.emulators.sensors import VarienseEmulator
 from powersteer.protocols import variense as vp
-from powersteer.twin import Twin
 
-FAST = DevicesConfig(reader_silence_timeout_s=0.5, reader_backoff_initial_s=0.05, reader_backoff_max_s=0.2)
+FAST = fast_devices()
 
-
-@pytest.fixture(scope="module")
-def hub():
-    h = TwinHub(Twin(Config(), "static", seed=3)).start()
-    yield h
-    h.stop()
+hub = hub_fixture(seed=3)
 
 
-def make(hub, layout="public", reader_layout="auto"):
-    emu = VarienseEmulator(hub, layout).start()
-    rd = VarienseReader(emu.path, 9600, reader_layout, devices=FAST).start()
-    rd.wait_for_sample(2.0)
-    return emu, rd
+def variense_link(hub, layout="public", reader_layout="auto"):
+    """An emulator sending ``layout`` frames and a reader expecting ``reader_layout`` on it (a context)."""
+    return reader_on(VarienseEmulator(hub, layout),
+                     lambda emu: VarienseReader(emu.path, 9600, reader_layout, devices=FAST))
 
 
 @pytest.fixture
 def link(hub):
-    emu, rd = make(hub)
-    yield emu, rd
-    rd.stop()
-    emu.close()
+    with variense_link(hub) as pair:
+        yield pair
 
 
-class quiet:
-    """The twin's sensor noise off for a block (a static twin then reads exact constants)."""
-
-    def __init__(self, hub):
-        self.hub = hub
-
-    def __enter__(self):
-        self.hub.call(self.hub.twin.set_noise, False)
-        time.sleep(0.05)  # samples already in flight were taken with noise
-
-    def __exit__(self, *exc):
-        self.hub.call(self.hub.twin.set_noise, True)
+def forces(samples):
+    return values(samples, "force_sensor")
 
 
-def wait_until(pred, timeout=2.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.01)
-    raise AssertionError(f"condition not met within {timeout} s")
-
-
-def values(samples):
-    return [tuple(s.force_sensor.tolist()) for s in samples]
-
-
-def align(got, sent):
-    for i in range(len(sent) - len(got) + 1):
-        if sent[i] == got[0] and sent[i : i + len(got)] == got:
-            return i
-    raise AssertionError(f"the reader's {len(got)} values are not a contiguous run of the {len(sent)} sent")
-
-
-def intact(emu):
-    return [tuple(vp.quantize_f32(v) for v in h.values) for h in list(emu.history) if h.intact]
+def sent_forces(emu):
+    return intact(emu, lambda v: tuple(vp.quantize_f32(x) for x in v))
 
 
 @pytest.mark.parametrize("layout", ["public", "seed"])
 def test_layout_detected_round_trip_and_50_hz(hub, layout):
-    emu, rd = make(hub, layout)
-    try:
+    with variense_link(hub, layout) as (emu, rd):
         assert rd.layout == layout
         head = rd.first_bytes
         assert head[:1] == (b"\x0d" if layout == "public" else b"\x00")  # whole frames from the open on
-        rd.poll()
-        time.sleep(1.1)
-        got = rd.poll()
-        align(values(got), intact(emu))
+        got = collect(rd, 1.1)
+        align(forces(got), sent_forces(emu))
         rate = (len(got) - 1) / (got[-1].t - got[0].t)
         assert 45.0 <= rate <= 55.0 and 45.0 <= rd.stats.rate_hz <= 55.0
         # the probe's own weight hangs on the un-zeroed probe sensor (about 1.9 N at home)
         assert 1.0 < np.linalg.norm(np.mean([s.force_sensor for s in got], axis=0)) < 3.0
         assert rd.stats.frames_bad == 0 and rd.stats.bytes_discarded == 0
-    finally:
-        rd.stop()
-        emu.close()
 
 
 def test_fixed_layout_ignores_the_other(hub):
-    emu, rd = make(hub, "public", "public")
-    try:
+    with variense_link(hub, "public", "public") as (_, rd):
         assert rd.layout == "public" and rd.stats.samples >= 1
-    finally:
-        rd.stop()
-        emu.close()
     with pytest.raises(ValueError, match="layout"):
         VarienseReader("/dev/ttyACM0", 9600, "big")
 
@@ -117,16 +66,12 @@ def test_fixed_layout_ignores_the_other(hub):
 def test_zero_command_zeroes_the_twin_and_skips_transients(link, hub):
     emu, rd = link
     with quiet(hub):
-        rd.poll()
-        time.sleep(0.2)
-        before = np.array([s.force_sensor for s in rd.poll()])
+        before = np.array([s.force_sensor for s in collect(rd, 0.2)])
         rd.zero()
         wait_until(lambda: emu.commands == ["zero"])
         assert bytes(emu.received) == b"z"
         wait_until(lambda: rd.stats.frames_skipped == FAST.variense_discard_after_command)
-        rd.poll()
-        time.sleep(0.3)
-        after = np.array([s.force_sensor for s in rd.poll()])
+        after = np.array([s.force_sensor for s in collect(rd, 0.3)])
     # noise-free at rest: the probe's weight (about 1.9 N) before, exactly 0 after the sensor's own zero
     assert (before == before[0]).all() and 1.0 < np.linalg.norm(before[0]) < 3.0
     assert len(after) >= 10 and (after == 0.0).all()
@@ -162,26 +107,22 @@ def test_garbage_and_truncation_public(link):
     s2 = rd.stats
     assert s2.frames_bad - s1.frames_bad == 1
     assert s2.bytes_discarded - s1.bytes_discarded == vp.PUBLIC_SIZE // 2
-    got = values(rd.poll())
-    sent = intact(emu)
+    got = forces(rd.poll())
+    sent = sent_forces(emu)
     i = align(got, sent)
     assert sent[i : i + len(got)] == got
 
 
 def test_truncation_seed_layout_loses_only_that_frame(hub):
-    emu, rd = make(hub, "seed")
-    try:
+    with variense_link(hub, "seed") as (emu, rd):
         rd.poll()
         emu.inject_truncated()
         wait_until(lambda: rd.stats.frames_bad >= 1)
         time.sleep(0.1)
-        got = values(rd.poll())
-        sent = intact(emu)
+        got = forces(rd.poll())
+        sent = sent_forces(emu)
         i = align(got, sent)
         assert sent[i : i + len(got)] == got and sum(not h.intact for h in emu.history) == 1
-    finally:
-        rd.stop()
-        emu.close()
 
 
 def test_nan_passed_through(link):
@@ -235,14 +176,9 @@ def test_missing_device_message():
 
 
 def test_dropout_reported_within_2_s_with_the_default_settings(hub):
-    emu = VarienseEmulator(hub).start()
-    rd = VarienseReader(emu.path, 9600).start()  # devices.reader_silence_timeout_s = 1.0 by default
-    try:
-        rd.wait_for_sample(2.0)
+    # devices.reader_silence_timeout_s = 1.0 by default
+    with reader_on(VarienseEmulator(hub), lambda emu: VarienseReader(emu.path, 9600)) as (emu, rd):
         emu.mute(True)
         t0 = time.monotonic()
         wait_until(lambda: rd.last_error and "no frame in 1.0 s" in rd.last_error, timeout=2.0)
         assert 0.9 <= time.monotonic() - t0 < 2.0 and rd.age() >= 1.0
-    finally:
-        rd.stop()
-        emu.close()

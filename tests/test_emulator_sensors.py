@@ -12,8 +12,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 import pytest
 
-from powersteer.config import Config
-from powersteer.emulators.hub import TwinHub
+from device_helpers import hub_fixture, quiet
 from powersteer.emulators.sensors import (
     LoadCellEmulator,
     RobotiqSerialEmulator,
@@ -23,28 +22,8 @@ from powersteer.emulators.sensors import (
 from powersteer.protocols import loadcell as lcp
 from powersteer.protocols import robotiq as rq
 from powersteer.protocols import variense as vp
-from powersteer.twin import Twin
 
-
-@pytest.fixture(scope="module")
-def hub():
-    h = TwinHub(Twin(Config(), "static", seed=5)).start()
-    yield h
-    h.stop()
-
-
-class quiet:
-    """The twin's sensor noise off for a block (a static twin then reads exact constants)."""
-
-    def __init__(self, hub):
-        self.hub = hub
-
-    def __enter__(self):
-        self.hub.call(self.hub.twin.set_noise, False)
-        time.sleep(0.05)  # samples already in flight were taken with noise
-
-    def __exit__(self, *exc):
-        self.hub.call(self.hub.twin.set_noise, True)
+hub = hub_fixture(seed=5)
 
 
 def read_for(fd_or_sock, seconds):
