@@ -1,20 +1,16 @@
 """Dashboard server text: request parsing and replies in the forms clients match."""
 
-import os
 import re
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
+from fuzz_helpers import feed_all, fuzz_settings
 from powersteer.protocols import dashboard as db
 from powersteer.protocols.dashboard import Command as C
 
-FUZZ = settings(
-    max_examples=int(os.environ.get("POWERSTEER_FUZZ_EXAMPLES", "200")),
-    deadline=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-)
+FUZZ = fuzz_settings()
 
 # Reply patterns clients match with a full regex match
 # (URCL dashboard_client_implementation_g5.cpp, g_command_list)
@@ -114,16 +110,11 @@ def test_client_side_parsers():
     assert db.ROBOT_MODE_NAMES[7] == "RUNNING" and db.SAFETY_MODE_NAMES[3] == "PROTECTIVE_STOP"
 
 
-def chunked(data: bytes, cuts: list[int]) -> list[bytes]:
-    points = sorted({c % (len(data) + 1) for c in cuts} | {0, len(data)})
-    return [data[a:b] for a, b in zip(points, points[1:], strict=False)]
-
-
 @FUZZ
 @given(st.binary(max_size=300), st.lists(st.integers(0, 10**6), max_size=8))
 def test_line_decoder_and_parser_never_raise(data, cuts):
     dec = db.LineDecoder(max_line=40)
-    lines = [ln for c in chunked(data, cuts) for ln in dec.feed(c)]
+    lines = feed_all(dec, data, cuts)
     ref = db.LineDecoder(max_line=40)
     assert ref.feed(data) == lines and ref.frames_bad == dec.frames_bad
     assert len(lines) + dec.frames_bad <= data.count(b"\n") + 1

@@ -1,34 +1,24 @@
 """Arduino load-cell lines: counts, partial lines, garbage, out-of-range numbers."""
 
-import os
-
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
+from fuzz_helpers import feed_all, fuzz_settings
 from powersteer.protocols import loadcell as lc
 
-FUZZ = settings(
-    max_examples=int(os.environ.get("POWERSTEER_FUZZ_EXAMPLES", "200")),
-    deadline=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-)
+FUZZ = fuzz_settings()
 
 
-def chunked(data: bytes, cuts: list[int]) -> list[bytes]:
-    points = sorted({c % (len(data) + 1) for c in cuts} | {0, len(data)})
-    return [data[a:b] for a, b in zip(points, points[1:], strict=False)]
-
-
-def feed_all(dec, data, cuts):
-    return [f.count for c in chunked(data, cuts) for f in dec.feed(c)]
+def fed_counts(dec, data, cuts):
+    return [f.count for f in feed_all(dec, data, cuts)]
 
 
 def test_every_count_round_trips():
     stream = b"".join(lc.encode_line(i) for i in range(1024))
     assert stream.startswith(b"0\r\n1\r\n") and lc.encode_line(512) == b"512\r\n"
     dec = lc.LoadcellDecoder()
-    assert feed_all(dec, stream, list(range(0, len(stream), 7))) == list(range(1024))
+    assert fed_counts(dec, stream, list(range(0, len(stream), 7))) == list(range(1024))
     assert (dec.frames_bad, dec.bytes_discarded, dec.pending) == (0, 0, 0)
 
 
@@ -42,17 +32,17 @@ def test_volts():
 @pytest.mark.parametrize("bad", [b"1024", b"-1", b"51 2", b"abc", b"5.0", b"\xff\xfe", b"99999999999"])
 def test_bad_lines_are_counted(bad):
     dec = lc.LoadcellDecoder()
-    got = feed_all(dec, b"7\r\n" + bad + b"\r\n" + b" 8 \n\r\n", [])
+    got = fed_counts(dec, b"7\r\n" + bad + b"\r\n" + b" 8 \n\r\n", [])
     assert got == [7, 8]
     assert dec.frames_bad == 1 and dec.bytes_discarded == len(bad) + 2
 
 
 def test_overlong_line_and_skip_first():
     dec = lc.LoadcellDecoder(max_line=8)
-    assert feed_all(dec, b"1" * 20 + b"3\r\n4\r\n", [5, 13]) == [4]
+    assert fed_counts(dec, b"1" * 20 + b"3\r\n4\r\n", [5, 13]) == [4]
     assert dec.frames_bad == 1 and dec.bytes_discarded == 23
     dec = lc.LoadcellDecoder(skip_first_line=True)
-    assert feed_all(dec, b"12\r\n512\r\n", []) == [512]  # "12" may be the tail of "1012"
+    assert fed_counts(dec, b"12\r\n512\r\n", []) == [512]  # "12" may be the tail of "1012"
     assert dec.frames_bad == 0 and dec.bytes_discarded == 4
 
 
@@ -66,7 +56,7 @@ def test_garbage_costs_exactly_one_line(garbage, counts, cuts):
     # garbage without a newline joins the first line, which is then one bad frame; the rest is recovered
     stream = garbage + b"".join(lc.encode_line(c) for c in counts)
     dec = lc.LoadcellDecoder()
-    assert feed_all(dec, stream, cuts) == counts[1:]
+    assert fed_counts(dec, stream, cuts) == counts[1:]
     assert dec.frames_bad == 1
     assert dec.bytes_discarded == len(garbage) + len(lc.encode_line(counts[0]))
 
@@ -75,7 +65,7 @@ def test_garbage_costs_exactly_one_line(garbage, counts, cuts):
 @given(st.binary(max_size=300), st.lists(st.integers(0, 10**6), max_size=8))
 def test_arbitrary_bytes_never_raise(data, cuts):
     dec = lc.LoadcellDecoder()
-    got = feed_all(dec, data, cuts)
+    got = fed_counts(dec, data, cuts)
     ref = lc.LoadcellDecoder()
     assert [f.count for f in ref.feed(data)] == got
     assert (ref.frames_bad, ref.bytes_discarded) == (dec.frames_bad, dec.bytes_discarded)

@@ -1,27 +1,13 @@
 """Robotiq FT: Modbus CRC against published values, RTU frames, the ASCII 63351 stream."""
 
-import os
-
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, given
 from hypothesis import strategies as st
 
+from fuzz_helpers import feed_all, fuzz_settings
 from powersteer.protocols import robotiq as rq
 
-FUZZ = settings(
-    max_examples=int(os.environ.get("POWERSTEER_FUZZ_EXAMPLES", "200")),
-    deadline=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much],
-)
-
-
-def chunked(data: bytes, cuts: list[int]) -> list[bytes]:
-    points = sorted({c % (len(data) + 1) for c in cuts} | {0, len(data)})
-    return [data[a:b] for a, b in zip(points, points[1:], strict=False)]
-
-
-def feed_all(dec, data: bytes, cuts: list[int]):
-    return [f for c in chunked(data, cuts) for f in dec.feed(c)]
+FUZZ = fuzz_settings(HealthCheck.filter_too_much)
 
 
 # ----------------------------------------------------------------------------- CRC, Modbus requests

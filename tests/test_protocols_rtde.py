@@ -1,26 +1,17 @@
 """RTDE codec: byte-exact packages from the protocol notes, field tables, recipes, stream decoder."""
 
 import math
-import os
 import struct
 
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
+from fuzz_helpers import feed_all, fuzz_settings
 from powersteer.protocols import rtde
 from powersteer.protocols.rtde import PackageType as T
 
-FUZZ = settings(
-    max_examples=int(os.environ.get("POWERSTEER_FUZZ_EXAMPLES", "200")),
-    deadline=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-)
-
-
-def chunked(data: bytes, cuts: list[int]) -> list[bytes]:
-    points = sorted({c % (len(data) + 1) for c in cuts} | {0, len(data)})
-    return [data[a:b] for a, b in zip(points, points[1:], strict=False)]
+FUZZ = fuzz_settings()
 
 
 # ----------------------------------------------------------------------------- byte-exact examples
@@ -263,7 +254,7 @@ def test_packets_split_identically_for_any_chunking(packets, cuts):
     whole = rtde.PacketDecoder()
     got_whole = whole.feed(stream)
     dec = rtde.PacketDecoder()
-    got = [p for c in chunked(stream, cuts) for p in dec.feed(c)]
+    got = feed_all(dec, stream, cuts)
     assert got == got_whole
     assert [rtde.encode_packet(p.type, p.payload) for p in got] == packets
     assert (dec.frames_ok, dec.frames_bad, dec.bytes_discarded, dec.pending) == (len(packets), 0, 0, 0)
@@ -273,7 +264,7 @@ def test_packets_split_identically_for_any_chunking(packets, cuts):
 @given(st.binary(max_size=400), st.lists(st.integers(0, 10**6), max_size=8))
 def test_arbitrary_bytes_never_raise_and_every_byte_is_accounted(data, cuts):
     dec = rtde.PacketDecoder()
-    got = [p for c in chunked(data, cuts) for p in dec.feed(c)]
+    got = feed_all(dec, data, cuts)
     assert dec.frames_ok == len(got)
     assert sum(3 + len(p.payload) for p in got) + dec.bytes_discarded + dec.pending == len(data)
     ref = rtde.PacketDecoder()
@@ -293,7 +284,7 @@ def test_packets_after_garbage_are_recovered_exactly(garbage, packets, cuts):
     assume(all(len(p) <= 4095 for p in packets))
     stream = garbage + b"".join(packets)
     dec = rtde.PacketDecoder(max_size=4095)
-    got = [p for c in chunked(stream, cuts) for p in dec.feed(c)]
+    got = feed_all(dec, stream, cuts)
     assert [rtde.encode_packet(p.type, p.payload) for p in got] == packets
     assert (dec.frames_bad, dec.bytes_discarded, dec.pending) == (0, len(garbage), 0)
 
