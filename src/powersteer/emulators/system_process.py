@@ -16,12 +16,10 @@ Usage (tests, benchmarks)::
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import traceback
 from typing import Any
 
 from powersteer.config import Config
-from powersteer.emulators.ur_process import stop_child
+from powersteer.emulators.child import ChildEmulator, report_start_failure, serve
 
 __all__ = ["EmulatedSystemProcess", "REMOTE_CALLS", "system_ports"]
 
@@ -108,105 +106,37 @@ def _child_main(conn: Any, cfg_json: str, kwargs: dict) -> None:
         cfg = Config.model_validate_json(cfg_json)
         system = EmulatedSystem(cfg, **kwargs).start()
     except BaseException as exc:  # noqa: BLE001 - reported to the parent
-        conn.send(("err", f"{type(exc).__name__}: {exc}"))
+        report_start_failure(conn, exc)
         return
-    remote = _Remote(system)
-    conn.send(("ready", system.endpoints()))
-    try:
-        while True:
-            try:
-                name, args = conn.recv()
-            except EOFError:
-                break
-            if name == "__stop__":
-                break
-            if name not in REMOTE_CALLS:
-                conn.send(("err", f"unknown remote call {name!r}; choose one of {', '.join(REMOTE_CALLS)}"))
-                continue
-            if system.hub.error is not None:
-                conn.send(("err", f"the twin hub thread died: {system.hub.error!r}"))
-                continue
-            try:
-                conn.send(("ok", remote.run(name, args)))
-            except Exception as exc:  # noqa: BLE001 - reported to the parent
-                conn.send(("err", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
-    finally:
-        system.stop()
-        try:
-            conn.send(("stopped", None))
-        except (OSError, BrokenPipeError):
-            pass
+    serve(conn, system.endpoints(), REMOTE_CALLS, "call", _Remote(system).run, system.hub, system.stop)
 
 
-class EmulatedSystemProcess:
+class EmulatedSystemProcess(ChildEmulator):
     """An :class:`~powersteer.emulators.system.EmulatedSystem` in a child process (context manager).
 
     Keyword arguments are those of ``EmulatedSystem`` (``host``, ``wrist``, ``probe``, ``time_scale``,
-    ``start_after_s``, ...).
+    ``start_after_s``, ...). :meth:`call` runs one of :data:`REMOTE_CALLS` in the child.
     """
+
+    what = "emulated system process"
 
     def __init__(self, cfg: Config, scenario: str = "static", seed: int = 0, *, start_timeout_s: float = 60.0,
                  **kwargs: Any) -> None:
         if not isinstance(cfg, Config):
             raise ValueError(f"EmulatedSystemProcess needs a powersteer.config.Config, got {type(cfg).__name__}")
+        super().__init__(float(start_timeout_s))
         self.cfg = cfg
         self._kwargs = {"scenario": scenario, "seed": int(seed), **kwargs}
         self._cfg_json = cfg.model_dump_json()
-        self.start_timeout_s = float(start_timeout_s)
-        self._proc: Any = None
-        self._conn: Any = None
         self._endpoints: dict[str, str] | None = None
 
-    def start(self) -> EmulatedSystemProcess:
-        if self._proc is not None:
-            return self
-        ctx = mp.get_context("spawn")
-        parent, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_child_main, args=(child, self._cfg_json, self._kwargs),
-                                 name="emulated-system", daemon=True)
-        self._proc.start()
-        child.close()
-        self._conn = parent
-        if not parent.poll(self.start_timeout_s):
-            self.stop()
-            raise RuntimeError(f"emulated system process did not start within {self.start_timeout_s} s")
-        try:
-            kind, val = parent.recv()
-        except EOFError:
-            kind, val = "err", f"the child process exited (code {self._proc.exitcode})"
-        if kind != "ready":
-            self.stop()
-            raise RuntimeError(f"emulated system process failed to start: {val}")
-        self._endpoints = val
-        return self
+    def _child(self) -> tuple:
+        return _child_main, (self._cfg_json, self._kwargs), "emulated-system"
+
+    def _ready(self, value: Any) -> None:
+        self._endpoints = value
 
     def endpoints(self) -> dict[str, str]:
         if self._endpoints is None:
             raise RuntimeError("emulated system process is not running; call start() first")
         return dict(self._endpoints)
-
-    def call(self, name: str, *args: Any, timeout_s: float = 10.0) -> Any:
-        """Run ``name(*args)`` (one of :data:`REMOTE_CALLS`) in the child; returns its result."""
-        if self._conn is None:
-            raise RuntimeError("emulated system process is not running; call start() first")
-        self._conn.send((name, args))
-        if not self._conn.poll(timeout_s):
-            raise RuntimeError(f"emulated system process: no answer to {name} within {timeout_s} s")
-        try:
-            kind, val = self._conn.recv()
-        except EOFError:
-            raise RuntimeError(f"emulated system process: it exited while running {name}") from None
-        if kind != "ok":
-            raise RuntimeError(f"emulated system process: {name} failed: {val}")
-        return val
-
-    def stop(self) -> None:
-        proc, conn = self._proc, self._conn
-        self._proc = self._conn = None
-        stop_child(proc, conn)
-
-    def __enter__(self) -> EmulatedSystemProcess:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()

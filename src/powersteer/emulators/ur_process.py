@@ -9,13 +9,12 @@ methods (:data:`REMOTE_METHODS`) and returns its (picklable) result.
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import traceback
 from typing import Any
 
 import numpy as np
 
 from powersteer.config import Config
+from powersteer.emulators.child import ChildEmulator, report_start_failure, serve, stop_child
 
 __all__ = ["UrEmulatorProcess", "REMOTE_METHODS", "stop_child"]
 
@@ -112,56 +111,25 @@ def _child_main(conn: Any, cfg_json: str, host: str, generation: str | None, sce
         emu = UrEmulator(hub, host, generation, allow_remote=allow_remote)
         emu.start()
     except BaseException as exc:  # noqa: BLE001 - reported to the parent
-        conn.send(("err", f"{type(exc).__name__}: {exc}"))
+        report_start_failure(conn, exc)
         return
     remote = _Remote(emu)
-    conn.send(("ready", emu.host))
-    try:
-        while True:
-            try:
-                msg = conn.recv()
-            except EOFError:
-                break
-            name, args = msg
-            if name == "__stop__":
-                break
-            if name not in REMOTE_METHODS:
-                conn.send(("err", f"unknown remote method {name!r}; choose one of {', '.join(REMOTE_METHODS)}"))
-                continue
-            if hub.error is not None:
-                conn.send(("err", f"the twin hub thread died: {hub.error!r}"))
-                continue
-            try:
-                conn.send(("ok", getattr(remote, name)(*args)))
-            except Exception as exc:  # noqa: BLE001 - reported to the parent
-                conn.send(("err", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
-    finally:
+
+    def close() -> None:
         emu.stop()
         hub.stop()
-        try:
-            conn.send(("stopped", None))
-        except (OSError, BrokenPipeError):
-            pass
+
+    serve(conn, emu.host, REMOTE_METHODS, "method", lambda name, args: getattr(remote, name)(*args), hub, close)
 
 
-def stop_child(proc: Any, conn: Any) -> None:
-    """Ask an emulator child process to stop over its pipe, then join it (terminate if it hangs)."""
-    if conn is not None:
-        try:
-            conn.send(("__stop__", ()))
-            conn.poll(5.0)
-        except (OSError, BrokenPipeError):
-            pass
-        conn.close()
-    if proc is not None:
-        proc.join(timeout=5.0)
-        if proc.is_alive():
-            proc.terminate()
-            proc.join(timeout=2.0)
+class UrEmulatorProcess(ChildEmulator):
+    """A UR emulator on ``host`` in a child process. Use as a context manager or ``start()``/``stop()``.
 
+    :meth:`call` runs one of :data:`REMOTE_METHODS` in the child; each is also an attribute
+    (``emu.state()`` is ``emu.call("state")``).
+    """
 
-class UrEmulatorProcess:
-    """A UR emulator on ``host`` in a child process. Use as a context manager or ``start()``/``stop()``."""
+    what = "UR emulator process"
 
     def __init__(
         self,
@@ -178,58 +146,20 @@ class UrEmulatorProcess:
     ) -> None:
         if not isinstance(cfg, Config):
             raise ValueError(f"UrEmulatorProcess needs a powersteer.config.Config, got {type(cfg).__name__}")
+        super().__init__(start_timeout_s)
         self.cfg = cfg
         self.host = host
         self.generation = generation
         self._args = (cfg.model_dump_json(), host, generation, scenario, int(seed), float(time_scale),
                       bool(allow_remote), bool(noise))
-        self.start_timeout_s = start_timeout_s
-        self._proc: Any = None
-        self._conn: Any = None
 
-    def start(self) -> UrEmulatorProcess:
-        if self._proc is not None:
-            return self
-        ctx = mp.get_context("spawn")
-        parent, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_child_main, args=(child, *self._args), name=f"ur-emulator-{self.host}",
-                                 daemon=True)
-        self._proc.start()
-        child.close()
-        self._conn = parent
-        if not parent.poll(self.start_timeout_s):
-            self.stop()
-            raise RuntimeError(f"UR emulator process on {self.host} did not start within {self.start_timeout_s} s")
-        kind, val = parent.recv()
-        if kind != "ready":
-            self.stop()
-            raise RuntimeError(f"UR emulator process on {self.host} failed to start: {val}")
-        return self
+    def _child(self) -> tuple:
+        return _child_main, self._args, f"ur-emulator-{self.host}"
 
-    def call(self, name: str, *args: Any, timeout_s: float = 10.0) -> Any:
-        """Run ``name(*args)`` (one of :data:`REMOTE_METHODS`) in the child and return its result."""
-        if self._conn is None:
-            raise RuntimeError("UR emulator process is not running; call start() first")
-        self._conn.send((name, args))
-        if not self._conn.poll(timeout_s):
-            raise RuntimeError(f"UR emulator process on {self.host}: no answer to {name} within {timeout_s} s")
-        kind, val = self._conn.recv()
-        if kind != "ok":
-            raise RuntimeError(f"UR emulator process on {self.host}: {name} failed: {val}")
-        return val
+    def _label(self) -> str:
+        return f"{self.what} on {self.host}"
 
     def __getattr__(self, name: str) -> Any:
         if name in REMOTE_METHODS:
             return lambda *a, **kw: self.call(name, *a, **kw)
         raise AttributeError(name)
-
-    def stop(self) -> None:
-        proc, conn = self._proc, self._conn
-        self._proc = self._conn = None
-        stop_child(proc, conn)
-
-    def __enter__(self) -> UrEmulatorProcess:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
