@@ -56,3 +56,53 @@ class StreamDecoder(Generic[T]):
 
     def _scan(self, out: list[T]) -> int:  # pragma: no cover - abstract
         raise NotImplementedError
+
+
+class LineStreamDecoder(StreamDecoder[T]):
+    """Base of the line-oriented decoders: splits the stream at ``\\n`` and hands each line to :meth:`_line`.
+
+    A line longer than ``max_line`` bytes (not counting its ``\\n``) counts once in ``frames_bad`` and its bytes,
+    up to and including the next ``\\n``, in ``bytes_discarded``. ``skip_first_line=True`` discards the first
+    line the same way (after construction and after :meth:`reset`) without counting it as bad.
+
+    Subclasses implement :meth:`_line`, which gets one complete line without its ``\\n`` and does the counting
+    for it (``frames_ok``, or ``frames_bad`` and ``bytes_discarded``).
+    """
+
+    def __init__(self, max_line: int, skip_first_line: bool = False) -> None:
+        super().__init__()
+        self.max_line = max_line
+        self._skip_first = skip_first_line
+        self._skipping = skip_first_line  # discarding up to the next newline
+
+    def reset(self) -> None:
+        super().reset()
+        self._skipping = self._skip_first
+
+    def _scan(self, out: list[T]) -> int:
+        buf = self._buf
+        n = len(buf)
+        pos = 0
+        while pos < n:
+            nl = buf.find(b"\n", pos)
+            end = n if nl == -1 else nl
+            if self._skipping:
+                self.bytes_discarded += end - pos + (0 if nl == -1 else 1)
+                if nl == -1:
+                    return n
+                self._skipping = False
+                pos = nl + 1
+                continue
+            if end - pos > self.max_line:
+                self.frames_bad += 1
+                self._skipping = True
+                continue
+            if nl == -1:
+                return pos
+            line = bytes(buf[pos:nl])
+            pos = nl + 1
+            self._line(line, out)
+        return pos
+
+    def _line(self, line: bytes, out: list[T]) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError

@@ -19,7 +19,7 @@ import re
 from dataclasses import dataclass, field
 from enum import Enum
 
-from ._stream import StreamDecoder
+from ._stream import LineStreamDecoder
 
 __all__ = [
     "BANNER",
@@ -249,7 +249,7 @@ def encode_line(text: str) -> bytes:
     return text.encode("utf-8") + b"\n"
 
 
-class LineDecoder(StreamDecoder[str]):
+class LineDecoder(LineStreamDecoder[str]):
     """Splits a dashboard byte stream into lines (``\\n``; a trailing ``\\r`` is dropped).
 
     A line longer than ``max_line`` bytes counts in ``frames_bad`` and its bytes, up to the next ``\\n``, are
@@ -257,40 +257,13 @@ class LineDecoder(StreamDecoder[str]):
     """
 
     def __init__(self, max_line: int = 4096) -> None:
-        super().__init__()
         if max_line < 1:
             raise ValueError("max_line must be at least 1")
-        self.max_line = max_line
-        self._skipping = False
+        super().__init__(max_line)
 
-    def reset(self) -> None:
-        super().reset()
-        self._skipping = False
-
-    def _scan(self, out: list[str]) -> int:
-        buf = self._buf
-        pos = 0
-        n = len(buf)
-        while pos < n:
-            nl = buf.find(b"\n", pos)
-            end = n if nl == -1 else nl
-            if self._skipping:
-                self.bytes_discarded += end - pos + (0 if nl == -1 else 1)
-                if nl == -1:
-                    return n
-                self._skipping = False
-                pos = nl + 1
-                continue
-            if end - pos > self.max_line:
-                self.frames_bad += 1
-                self._skipping = True
-                continue
-            if nl == -1:
-                break
-            out.append(bytes(buf[pos:nl]).rstrip(b"\r").decode("utf-8", errors="replace"))
-            self.frames_ok += 1
-            pos = nl + 1
-        return pos
+    def _line(self, line: bytes, out: list[str]) -> None:
+        out.append(line.rstrip(b"\r").decode("utf-8", errors="replace"))
+        self.frames_ok += 1
 
 
 # --------------------------------------------------------------------------------------------

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from ._stream import StreamDecoder
+from ._stream import LineStreamDecoder
 
 __all__ = ["ADC_MAX_COUNT", "LoadcellFrame", "LoadcellDecoder", "encode_line", "counts_to_volts"]
 
@@ -41,7 +41,7 @@ def counts_to_volts(count: float, reference_v: float, max_count: int = ADC_MAX_C
     return count * reference_v / max_count
 
 
-class LoadcellDecoder(StreamDecoder[LoadcellFrame]):
+class LoadcellDecoder(LineStreamDecoder[LoadcellFrame]):
     """Incremental line decoder.
 
     A line (up to ``\\n``; a trailing ``\\r`` and surrounding spaces/tabs are stripped) that is a plain
@@ -65,57 +65,25 @@ class LoadcellDecoder(StreamDecoder[LoadcellFrame]):
         skip_first_line: bool = False,
         allow_nan: bool = False,
     ) -> None:
-        super().__init__()
         if max_count < 1 or max_line < 1:
             raise ValueError("max_count and max_line must be positive")
+        super().__init__(max_line, skip_first_line)
         self.max_count = max_count
         self.allow_nan = bool(allow_nan)
-        self.max_line = max_line
-        self._skip_first = skip_first_line
-        self._first_pending = skip_first_line
-        self._skipping = False
 
-    def reset(self) -> None:
-        super().reset()
-        self._first_pending = self._skip_first
-        self._skipping = False
-
-    def _scan(self, out: list[LoadcellFrame]) -> int:
-        buf = self._buf
-        n = len(buf)
-        pos = 0
-        while pos < n:
-            nl = buf.find(b"\n", pos)
-            end = n if nl == -1 else nl
-            if self._skipping or self._first_pending:
-                self.bytes_discarded += end - pos + (0 if nl == -1 else 1)
-                if nl == -1:
-                    return n
-                self._skipping = False
-                self._first_pending = False
-                pos = nl + 1
-                continue
-            if end - pos > self.max_line:
-                self.frames_bad += 1
-                self._skipping = True
-                continue
-            if nl == -1:
-                return pos
-            raw = bytes(buf[pos:nl])
-            line = raw.strip(b" \t\r")
-            pos = nl + 1
-            if not line:
-                continue
-            if line.isdigit() and len(line) <= 7:  # isdigit on bytes: ASCII 0-9 only
-                v = int(line)
-                if v <= self.max_count:
-                    out.append(LoadcellFrame(v))
-                    self.frames_ok += 1
-                    continue
-            elif self.allow_nan and line.lower() == b"nan":
-                out.append(LoadcellFrame(float("nan")))
+    def _line(self, line: bytes, out: list[LoadcellFrame]) -> None:
+        text = line.strip(b" \t\r")
+        if not text:
+            return
+        if text.isdigit() and len(text) <= 7:  # isdigit on bytes: ASCII 0-9 only
+            v = int(text)
+            if v <= self.max_count:
+                out.append(LoadcellFrame(v))
                 self.frames_ok += 1
-                continue
-            self.frames_bad += 1
-            self.bytes_discarded += len(raw) + 1
-        return pos
+                return
+        elif self.allow_nan and text.lower() == b"nan":
+            out.append(LoadcellFrame(float("nan")))
+            self.frames_ok += 1
+            return
+        self.frames_bad += 1
+        self.bytes_discarded += len(line) + 1
