@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import ipaddress
 import json
 import signal
 import sys
@@ -39,20 +38,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
 def run(args: argparse.Namespace) -> int:
+    from powersteer.emulators.sensors import _is_loopback
     from powersteer.emulators.system import EmulatedSystem
 
     cfg = load_config(args.config, args.overrides)
-    if not _loopback(args.host) and not args.allow_remote:
+    if not _is_loopback(args.host) and not args.allow_remote:
         print(f"powersteer emulate: --host {args.host} is not a loopback address: an emulator on a LAN address "
               "can be mistaken for the robot. Use 127.x.y.z, or add --allow-remote if you really mean it",
               file=sys.stderr)
