@@ -1246,6 +1246,19 @@ class RunConfig(Section):
         "first_sample_timeout_s (assumed)", ge=1.0,
     )
     robotiq_zero: bool = F(True, "SPEC §3.1: the seed sent the Robotiq's own zero command before averaging")
+    rebias_settle_timeout_s: float = F(
+        1.0, "in-run rebias (r + Enter): wait at most this long for the robot to stop (below "
+        "analysis.stop_speed_mps and calibration.still_angular_rps) and the inputs to be healthy before refusing; "
+        "the slew-limited stop from the 0.25 m/s speed cap takes 0.1 s at safety.max_linear_accel_mps2 = "
+        "2.5 m/s², this is 10x that (assumed)", gt=0.0, le=60.0,
+    )
+    rebias_home_tilt_deg: float = F(
+        2.0, "in-run rebias without a gravity calibration (gravity.calibration_file) only within this angle of the "
+        "home orientation's gravity direction: a plain average at a tilt theta builds m g 2 sin(theta/2) of the "
+        "tool's weight into the offset, 0.16 N at 2 deg for the seed's 0.48 kg (SPEC §3.3): a sixth of the "
+        "deadband eta_xy = 0.95 N (SPEC §3.6) and half the wrist noise sigma 0.33 N (twin.wrist.noise_std; "
+        "assumed)", gt=0.0, le=90.0,
+    )
     home_speed_mps: float = F(0.05, "moveL to the home pose at 5 cm/s (a slow, supervised move; assumed)",
                               gt=0.0, le=0.25)
     home_accel_mps2: float = F(0.5, "moveL acceleration to the home pose (assumed)", gt=0.0, le=5.0)

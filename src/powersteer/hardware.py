@@ -25,6 +25,17 @@ Sensor faults do not end the run: the controller's safety supervisor ramps the c
 ``safety.fault_stop_cycles`` and latches; the readers reconnect by themselves; motion resumes only after a
 re-arm (:meth:`RunSession.rearm`, or Enter on the terminal in the CLI).
 
+6. in-run rebias (:meth:`RunSession.rebias`, or ``r`` + Enter in the CLI): a sensor jump (``WRIST_JUMP`` /
+   ``PROBE_JUMP``: a slipped zero, a knock) stays latched until both sensors are rebiased; the loop does it in
+   place, at the current pose: motion stops first (disarmed, the slew-limited stop), then, once the robot is
+   still (``analysis.stop_speed_mps``), the inputs are healthy and the tool is at the home orientation
+   (``run.rebias_home_tilt_deg``) or a gravity calibration is loaded, the controller's ``bias.samples`` average
+   with its stillness check (the same rebias as at start-up, through the gravity model); the jump clears, and
+   motion stays off until the operator re-arms. The Robotiq's own zero is not sent in-run.
+
+Operator input on the terminal (:func:`parse_operator_line`): Enter = re-arm, ``r`` or ``rebias`` + Enter =
+rebias, anything else prints the keys.
+
 ``dry_run``: everything but motion: no home move, and every speedL the loop writes goes to the robot as a zero
 twist (the would-be command is recorded in the log), which keeps ur_rtde's watchdog fed.
 
@@ -42,21 +53,24 @@ import sys
 import threading
 import time
 from array import array
+from collections import deque
 from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, NamedTuple, TextIO
 
 import numpy as np
 
 from powersteer.config import Config, dump_toml
 from powersteer.core.controller import Controller
+from powersteer.core.frames import rotvec_to_matrix
 from powersteer.core.types import FAULT_REASONS, Reason
 from powersteer.devices.errors import DeviceError
 from powersteer.loop import CollectorFreeze, ControlLoop
 
 __all__ = ["HardwareWorld", "RunSession", "RunError", "EXIT_OK", "EXIT_STARTUP", "EXIT_USAGE", "EXIT_FAULT",
-           "EXIT_INTERRUPTED", "default_wrist_spec", "percentiles"]
+           "EXIT_INTERRUPTED", "default_wrist_spec", "percentiles", "OPERATOR_KEYS", "parse_operator_line",
+           "tilt_from_home", "gravity_identified", "RebiasRefusal", "rebias_refusal"]
 
 EXIT_OK = 0           # ran and stopped on request (or after --seconds)
 EXIT_STARTUP = 1      # a start-up check refused (device missing, robot not ready, not confirmed, rebias refused)
@@ -86,6 +100,97 @@ def percentiles(x: Any, qs: tuple[float, ...] = (50.0, 90.0, 99.0)) -> dict[str,
     a = np.asarray(x, dtype=float)
     a = a[np.isfinite(a)]
     return {f"p{q:g}": (float(np.percentile(a, q)) if a.size else None) for q in qs}
+
+
+#: what the operator may type on the terminal while the loop runs
+OPERATOR_KEYS = ("Enter = re-arm after a fault; r + Enter = rebias both sensors here (hands off the tool, "
+                 "robot still); Ctrl-C = stop")
+
+
+def parse_operator_line(line: str) -> str:
+    """One line typed on the terminal -> ``"rearm"`` (an empty line: Enter), ``"rebias"`` (``r`` or ``rebias``,
+    any case, surrounding blanks ignored) or ``"help"`` (anything else)."""
+    s = line.strip().lower()
+    if not s:
+        return "rearm"
+    if s in ("r", "rebias"):
+        return "rebias"
+    return "help"
+
+
+def tilt_from_home(cfg: Config, tcp_pose: Any) -> float:
+    """The angle (rad) between the gravity direction in the tool frame at ``tcp_pose`` and at
+    ``robot.home_tcp_pose``: what a gravity model has to explain (a turn about the vertical does not count).
+
+    The gravity direction in the TCP frame is ``tcp_R_base @ e_z``, the third row of ``base_R_tcp``; the sensor is
+    fixed to the tool, so the angle is the same in the sensor frame."""
+    p = np.asarray(tcp_pose, dtype=float).reshape(-1)
+    if p.shape != (6,) or not np.all(np.isfinite(p)):
+        return math.nan
+    u = rotvec_to_matrix(p[3:6])[2]
+    h = rotvec_to_matrix(np.asarray(cfg.robot.home_tcp_pose[3:6], dtype=float))[2]
+    c = np.cross(u, h)
+    return math.atan2(math.sqrt(float(c @ c)), float(u @ h))
+
+
+def gravity_identified(cfg: Config) -> bool:
+    """A gravity model with identified parameters is loaded: ``gravity.model`` is not 'none' and its parameters
+    came from ``gravity.calibration_file`` (the schema's defaults are the seed's tool, not this one)."""
+    return cfg.gravity.model != "none" and bool(cfg.gravity.calibration_file)
+
+
+class RebiasRefusal(NamedTuple):
+    """Why an in-run rebias cannot run now: ``code`` is "fault", "moving" or "tilt"; ``message`` is the operator's."""
+
+    code: str
+    message: str
+
+
+def rebias_refusal(cfg: Config, *, faults: Any = (), speed_mps: float, angular_speed_rps: float, tilt_rad: float,
+                   gravity_identified: bool, probe_present: bool = True) -> RebiasRefusal | None:
+    """The in-run rebias decision before averaging (None: go ahead), checked in this order:
+
+    * ``faults`` (the active reasons) hold a fault other than the sensor jump the rebias clears (``WRIST_JUMP``,
+      ``PROBE_JUMP``): a stale or missing sensor or robot state cannot be averaged; a stale probe counts unless
+      there is no probe (``probe_present``);
+    * the robot moves: TCP speed at or above ``analysis.stop_speed_mps`` or turning at or above
+      ``calibration.still_angular_rps``;
+    * the tool is more than ``run.rebias_home_tilt_deg`` from the home orientation (``tilt_rad``, see
+      :func:`tilt_from_home`) and no gravity calibration is loaded: a plain average there builds
+      ``m g · 2 sin(tilt/2)`` of the tool's weight into the offset.
+
+    A hand on the tool is the controller's stillness check's business (while it averages).
+    """
+    bad = sorted(r.value for r in faults
+                 if r in FAULT_REASONS | {Reason.PROBE_STALE}
+                 and r not in (Reason.WRIST_JUMP, Reason.PROBE_JUMP)
+                 and not (r is Reason.PROBE_STALE and not probe_present))
+    if bad:
+        return RebiasRefusal("fault", f"rebias refused: {', '.join(bad)} (a fault besides the sensor jump): the "
+                             "average needs both sensors streaming and the robot's state. Wait until the inputs are "
+                             "healthy again (the readers reconnect by themselves), then rebias again (r + Enter)")
+    v_max, w_max = cfg.analysis.stop_speed_mps, cfg.calibration.still_angular_rps
+    if not (speed_mps < v_max and angular_speed_rps < w_max):
+        return RebiasRefusal("moving", f"rebias refused: the robot still moves ({speed_mps * 1e3:.1f} mm/s, "
+                             f"{angular_speed_rps:.3f} rad/s; still is below {v_max * 1e3:g} mm/s, "
+                             f"analysis.stop_speed_mps, and {w_max:g} rad/s, calibration.still_angular_rps) "
+                             f"{cfg.run.rebias_settle_timeout_s:g} s after motion was stopped "
+                             "(run.rebias_settle_timeout_s). Is something else moving it (the teach pendant, a "
+                             "program)? Stop it, then rebias again (r + Enter)")
+    tol = math.radians(cfg.run.rebias_home_tilt_deg)
+    if not gravity_identified and not tilt_rad <= tol:
+        g = cfg.gravity
+        why = ("gravity.model = 'none'" if g.model == "none" else
+               "no gravity calibration is loaded (gravity.calibration_file is empty; the gravity.* defaults are "
+               "the seed's tool, not identified for this one)")
+        weight = g.mass_kg * g.g_mps2 * 2.0 * math.sin(0.5 * tilt_rad) if math.isfinite(tilt_rad) else math.nan
+        return RebiasRefusal("tilt", f"rebias refused: the tool is {math.degrees(tilt_rad):.1f} deg from the home "
+                             f"orientation (allowed {cfg.run.rebias_home_tilt_deg:g} deg, run.rebias_home_tilt_deg) "
+                             f"and {why}: an average here would build ~{weight:.2f} N of the tool's weight into the "
+                             "offset. Bring the probe back to pointing straight down (the home orientation), or "
+                             "calibrate the tool (powersteer calibrate gravity) and set gravity.calibration_file, "
+                             "then rebias again (r + Enter)")
+    return None
 
 
 class HardwareWorld:
@@ -185,8 +290,9 @@ class RunSession:
 
     ``confirm``: asked once before the home move with the question text; returns True to go ahead. ``None``
     means nobody can be asked (no terminal): the run refuses to move unless ``yes``. ``on_armed`` is called (in
-    the loop thread) right after arming. ``operator_input``: a stdin reader thread turns each Enter into a
-    re-arm request (the CLI on a terminal). Messages and the status line go to ``stream``.
+    the loop thread) right after arming. ``operator_input``: a stdin reader thread turns each line into a request
+    (the CLI on a terminal; :func:`parse_operator_line`): Enter re-arms, ``r`` + Enter rebiases. Messages and the
+    status line go to ``stream``.
     """
 
     def __init__(
@@ -255,6 +361,18 @@ class RunSession:
         self._rearm_done = threading.Condition()
         self._rearm_result: bool | None = None
         self._rearm_gen = 0
+        self._rebias_req = threading.Event()
+        self._rebias_done = threading.Condition()
+        self._rebias_result: bool | None = None
+        self._rebias_gen = 0
+        #: the operator's message of the last in-run rebias (its result or why it was refused)
+        self.rebias_message: str | None = None
+        self._rb_phase: str | None = None       # None, "stopping" (waiting for stillness) or "averaging"
+        self._rb_until = 0.0                     # the phase's deadline (time.monotonic)
+        self._rb_answered = False                # the waiting rebias() has its answer (a late result is reported)
+        self._rb_before: tuple[np.ndarray, np.ndarray] | None = None
+        self._rb_jump: Reason | None = None      # the sensor jump latched when the average began
+        self._notes: deque[str] = deque()        # messages from other threads, said by the loop thread
         self._next_deadline = 0.0
         self._active: frozenset[Reason] = frozenset()
         self._healthy_note = False
@@ -273,6 +391,44 @@ class RunSession:
             self._rearm_req.set()
             ok = self._rearm_done.wait_for(lambda: self._rearm_gen != gen, timeout_s)
             return bool(ok and self._rearm_result)
+
+    def rebias(self, timeout_s: float | None = None) -> bool:
+        """Ask the running loop to rebias both sensors at the current pose; True if new offsets were applied.
+
+        Thread-safe, like :meth:`rearm`. The loop's thread does the work inside its cycles, the command zero
+        throughout: if the controller is armed it is disarmed first (motion stops under the safety block's slew
+        limit); then, once the robot is still and the inputs are healthy (waited for up to
+        ``run.rebias_settle_timeout_s``), and the tool is at the home orientation or a gravity calibration is
+        loaded (:func:`rebias_refusal`), the controller averages ``bias.samples`` readings of each sensor with its
+        stillness check, each wrist reading minus the gravity model's wrench at its pose (the start-up's rebias,
+        :meth:`~powersteer.core.controller.Controller.start_rebias`). A refusal (moving, a fault, tilted without a
+        gravity calibration, a hand on the tool) keeps the old offsets; :attr:`rebias_message` and the operator's
+        messages say why and what to do.
+
+        The Robotiq's own zero command is not sent in-run: it zeroes the raw reading at the current orientation,
+        weight included, which the gravity model (zeroed at home) does not expect; the software average through
+        the model is enough. After a success a latched sensor jump is cleared, but motion stays off until
+        :meth:`rearm`, as after any fault. ``timeout_s`` (default: the settle time, the averaging's time-out and
+        one more settle time) bounds the wait; the loop answers by its own deadlines. False at once when no loop
+        is running (before arming, after the end).
+        """
+        if timeout_s is None:
+            timeout_s = 2.0 * self.cfg.run.rebias_settle_timeout_s + self._rebias_timeout_s()
+        with self._rebias_done:
+            if self.t_armed is None or self._stop.is_set():
+                self.rebias_message = "no running loop to rebias (the run has not armed yet, or it has ended)"
+                return False
+            gen = self._rebias_gen
+            self._rebias_req.set()
+            ok = self._rebias_done.wait_for(lambda: self._rebias_gen != gen, timeout_s)
+            return bool(ok and self._rebias_result)
+
+    def _rebias_timeout_s(self) -> float:
+        """How long the controller's average may take: ``run.rebias_timeout_factor`` x ``bias.samples`` at the
+        slower sensor's rate, plus ``run.first_sample_timeout_s``."""
+        cfg = self.cfg
+        slow = min([cfg.sensors.wrist_rate_hz] + ([cfg.sensors.probe_rate_hz] if self.probe is not None else []))
+        return cfg.run.rebias_timeout_factor * cfg.bias.samples / slow + cfg.run.first_sample_timeout_s
 
     # ------------------------------------------------------------------ output
     def say(self, text: str) -> None:
@@ -434,8 +590,7 @@ class RunSession:
         if cfg.run.robotiq_zero:
             self._robotiq_zero()
         self.controller.start_rebias(probe=self.probe is not None)
-        slow = min([cfg.sensors.wrist_rate_hz] + ([cfg.sensors.probe_rate_hz] if self.probe is not None else []))
-        timeout = cfg.run.rebias_timeout_factor * cfg.bias.samples / slow + cfg.run.first_sample_timeout_s
+        timeout = self._rebias_timeout_s()
         t_stop = time.monotonic() + timeout
         self._next_deadline = time.monotonic()
         while self.controller.rebiasing:
@@ -456,8 +611,7 @@ class RunSession:
         self.t_armed = time.monotonic()
         self.loop.event(self.t_armed, "armed")
         self.armed.set()
-        self.say("armed: hand guiding on. Ctrl-C stops" + (
-            "; after a fault press Enter to re-arm" if self.operator_input else ""))
+        self.say("armed: hand guiding on. " + (f"Keys: {OPERATOR_KEYS}" if self.operator_input else "Ctrl-C stops"))
         if self.on_armed is not None:
             self.on_armed()
 
@@ -535,7 +689,17 @@ class RunSession:
                 return
             if not line:
                 return
+            self._operator_line(line)
+
+    def _operator_line(self, line: str) -> None:
+        """One typed line -> a re-arm or rebias request, or the keys (said by the loop thread)."""
+        action = parse_operator_line(line)
+        if action == "rearm":
             self._rearm_req.set()
+        elif action == "rebias":
+            self._rebias_req.set()
+        else:
+            self._notes.append(f"unknown input {line.strip()[:40]!r}. Keys: {OPERATOR_KEYS}")
 
     def _tick(self, rebias: bool = False) -> None:
         """Sleep to the next deadline, run one loop cycle, handle faults, re-arm requests and the status."""
@@ -575,19 +739,32 @@ class RunSession:
         for r in faults - self._active:
             self._fault_message(r, t)
         self._active = faults
+        while self._notes:
+            self.say(self._notes.popleft())
         if self.t_armed is not None:
+            self._rebias_tick(t, cmd, faults)
             latched = self.controller.safety.latched
-            if latched and not faults and not self._healthy_note:
+            if latched and not faults and not self._healthy_note and self._rb_phase is None:
                 self.say("all inputs healthy again; motion stays off until you re-arm"
                          + (" (press Enter)" if self.operator_input else ""))
                 self._healthy_note = True
             if self._rearm_req.is_set():
                 self._rearm_req.clear()
-                ok = self.controller.arm()
+                jump = self.controller.safety.jump
+                if self._rb_phase is not None:
+                    ok = False
+                    self.say("cannot re-arm during the rebias; re-arm after its result")
+                else:
+                    ok = self.controller.arm()
                 if ok:
                     self._healthy_note = False
                     loop.event(t, "re-armed")
                     self.say("re-armed: hand guiding on")
+                elif self._rb_phase is not None:
+                    pass
+                elif jump is not None:
+                    self.say(f"cannot re-arm yet: {jump.value} is latched until both sensors are rebiased: hands "
+                             "off the tool, then " + ("r + Enter" if self.operator_input else "rebias()"))
                 else:
                     self.say(f"cannot re-arm yet: {_fmt_faults(faults) if faults else 'the stop ramp is running'}")
                 with self._rearm_done:
@@ -595,7 +772,7 @@ class RunSession:
                     self._rearm_gen += 1
                     self._rearm_done.notify_all()
         if t >= self._status_next:
-            self._status(cmd, t, rebias)
+            self._status(cmd, t, rebias or self._rb_phase is not None)
             self._status_next = t + (cfg.run.status_interval_s if self.status_tty else 1.0)
         # schedule
         self._next_deadline += period
@@ -603,6 +780,95 @@ class RunSession:
         if now > self._next_deadline:
             tm.overruns += 1
             self._next_deadline += math.ceil((now - self._next_deadline) / period) * period
+
+    # ------------------------------------------------------------------ in-run rebias (the loop's thread)
+    def _rebias_tick(self, t: float, cmd: Any, faults: frozenset[Reason]) -> None:
+        """One cycle of the in-run rebias (see :meth:`rebias`): a new request, waiting for stillness, averaging."""
+        ctl, loop, cfg = self.controller, self.loop, self.cfg
+        if self._rebias_req.is_set():
+            self._rebias_req.clear()
+            if self._rb_phase is None or (self._rb_phase == "averaging" and self._rb_answered):
+                # a new request, or one that starts over an average that timed out waiting for samples
+                armed = ctl.armed
+                if armed:
+                    ctl.disarm()   # the command goes to zero under the safety block's slew limit
+                loop.event(t, "rebias requested" + (" while armed: stopping first" if armed else ""))
+                self.say("rebias requested: hands off the tool" + ("; stopping motion first" if armed else ""))
+                self._rb_phase = "stopping"
+                self._rb_until = t + cfg.run.rebias_settle_timeout_s
+                self._rb_answered = False
+            else:
+                self.say("a rebias is already running; wait for its result")
+        phase = self._rb_phase
+        if phase == "stopping":
+            st = loop.state
+            if st is not None:
+                tw = st.tcp_twist
+                v = math.sqrt(float(tw[0]) ** 2 + float(tw[1]) ** 2 + float(tw[2]) ** 2)
+                w = math.sqrt(float(tw[3]) ** 2 + float(tw[4]) ** 2 + float(tw[5]) ** 2)
+                tilt = tilt_from_home(cfg, st.tcp_pose)
+            else:
+                v = w = tilt = math.nan
+            refusal = rebias_refusal(cfg, faults=faults, speed_mps=v, angular_speed_rps=w, tilt_rad=tilt,
+                                     gravity_identified=gravity_identified(cfg), probe_present=self.probe is not None)
+            if refusal is None and not any(cmd.twist_list()):
+                self._rb_before = (ctl.wrist_offset.copy(), ctl.probe_offset.copy())
+                self._rb_jump = ctl.safety.jump
+                ctl.start_rebias(probe=self.probe is not None)
+                self._rb_phase = "averaging"
+                self._rb_until = t + self._rebias_timeout_s()
+                loop.event(t, f"rebias: averaging {cfg.bias.samples} samples per sensor; robot at {v * 1e3:.3f} mm/s, "
+                              f"{w:.4f} rad/s, tilt {math.degrees(tilt):.2f} deg from home; hands off")
+                self.say(f"rebias: averaging {cfg.bias.samples} samples per sensor; keep hands off the tool")
+            elif refusal is not None and (refusal.code == "tilt" or t >= self._rb_until):
+                self._rebias_finish(t, False, refusal.message)
+            elif t >= self._rb_until:
+                self._rebias_finish(t, False, "rebias refused: the command did not come to zero within "
+                                    f"{cfg.run.rebias_settle_timeout_s:g} s (run.rebias_settle_timeout_s); "
+                                    "rebias again (r + Enter)")
+        elif phase == "averaging":
+            if not ctl.rebiasing:
+                rb = ctl.last_rebias
+                if rb.applied:
+                    w0, p0 = self._rb_before
+                    dw, dp = ctl.wrist_offset - w0, ctl.probe_offset - p0
+                    loop.event(t, f"rebias offsets: wrist {_fmt_vec(ctl.wrist_offset)} (change {_fmt_vec(dw)}), "
+                                  f"probe {_fmt_vec(ctl.probe_offset)} (change {_fmt_vec(dp)})")
+                    if ctl.safety.latched:
+                        self._healthy_note = True   # said here: motion stays off until the re-arm
+                    self._rebias_finish(t, True, (
+                        f"rebias done ({rb.message}): wrist offset changed by {_fmt_vec(dw)} N, N·m; probe by "
+                        f"{_fmt_vec(dp)} N" + (f"; the {self._rb_jump.value} latch is cleared" if self._rb_jump else "")
+                        + ". Motion stays off until you re-arm" + (" (press Enter)" if self.operator_input else "")),
+                        event=f"rebias: {rb.message}")
+                else:
+                    self._rebias_finish(t, False, (
+                        f"rebias refused ({rb.message}): a hand on the tool, or the tool moving? The old offsets "
+                        "are kept" + (f" and {ctl.safety.jump.value} stays latched" if ctl.safety.jump else "")
+                        + ". Take your hands off the tool, keep the robot still, then rebias again (r + Enter)"),
+                        event=f"rebias: {rb.message}")
+            elif t >= self._rb_until and not self._rb_answered:
+                why = self.wrist.last_error or "no error"
+                msg = (f"rebias not finished within {self._rebias_timeout_s():.1f} s: the sensors stopped sending? "
+                       f"(wrist: {why}). It completes, and is reported, when their samples come again; r + Enter "
+                       "starts it over")
+                loop.event(t, "rebias timed out waiting for samples")
+                self.say(msg)
+                self._rebias_answer(False, msg)
+
+    def _rebias_finish(self, t: float, ok: bool, message: str, event: str | None = None) -> None:
+        self.loop.event(t, event if event is not None else ("rebias done" if ok else message))
+        self.say(message)
+        self._rb_phase = None
+        self._rebias_answer(ok, message)
+
+    def _rebias_answer(self, ok: bool, message: str) -> None:
+        with self._rebias_done:
+            self.rebias_message = message
+            self._rebias_result = ok
+            self._rb_answered = True
+            self._rebias_gen += 1
+            self._rebias_done.notify_all()
 
     def _fault_message(self, r: Reason, t: float) -> None:
         cfg = self.cfg
@@ -640,10 +906,11 @@ class RunSession:
                      "sensor, then re-arm")
         elif r in (Reason.WRIST_JUMP, Reason.PROBE_JUMP):
             which = "wrist" if r is Reason.WRIST_JUMP else "probe"
+            how = ("type r + Enter to rebias here, then Enter to re-arm" if self.operator_input
+                   else "rebias here (RunSession.rebias), then re-arm")
             self.say(f"FAULT the {which} sensor's reading stepped without a hand that could explain it (a slipped "
                      "zero, a knock on the sensor, or the two sensors disagreeing; safety.jump_*): stopped. Take "
-                     "the hand off the tool and restart powersteer run, which rebiases both sensors; a re-arm alone "
-                     "is refused until then")
+                     f"the hand off the tool, {how}; a re-arm alone is refused until the rebias")
         elif r is Reason.ROBOT_FAULT:
             pass  # the run ends right after with the robot's status
 
@@ -695,6 +962,14 @@ class RunSession:
             self._rearm_result = False
             self._rearm_gen += 1
             self._rearm_done.notify_all()
+        if self._rb_phase is not None or self._rebias_req.is_set():
+            self._rb_phase = None
+            self._rebias_answer(False, "the run ended before the rebias finished")
+        else:
+            with self._rebias_done:  # release a rebias() that raced the end
+                self._rebias_result = False
+                self._rebias_gen += 1
+                self._rebias_done.notify_all()
 
     def _write_summary(self, wall: float) -> None:
         from powersteer.analysis.metrics import summarize
@@ -769,6 +1044,10 @@ def _dashboard_modes(host: str, cfg: Config) -> tuple[str, str] | None:
 
 def _ms(x: float) -> str:
     return f"{x * 1e3:.2f}" if math.isfinite(x) else "-"
+
+
+def _fmt_vec(v: Any) -> str:
+    return "(" + ", ".join(f"{float(x):.3f}" for x in v) + ")"
 
 
 def _fmt_pose(p: list[float]) -> str:
