@@ -163,6 +163,84 @@ def test_release_is_tracked_at_full_speed():
     assert k_full <= n <= k_full + 6
 
 
+def _noisy_circle(n: int, rng: np.random.Generator) -> np.ndarray:
+    k = np.arange(n)[:, None]
+    return 5.0 * np.hstack([np.sin(2 * np.pi * 0.5 * k * T), np.cos(2 * np.pi * 0.5 * k * T), 0 * k]) \
+        + rng.normal(scale=0.3, size=(n, 3))
+
+
+def test_interpolation_is_the_first_order_hold_of_the_corrections():
+    """Same estimate and rate as without interpolation; the output is continuous at every update, and between
+    updates it is the uninterpolated output plus the step c faded out linearly over the sensor period."""
+    rng = np.random.default_rng(5)
+    z = _noisy_circle(1500, rng)
+    plain, held = make(), make(interpolate=True)
+    sub = 5                                   # a 500 Hz loop on the 100 Hz sensor
+    plain.reset(z[0])
+    held.reset(z[0])
+    steps_plain, steps_held = [], []
+    prev_p, prev_h = plain.value_list(), held.value_list()
+    for zk in z[1:]:
+        before = held.value_list()
+        plain.update(zk)
+        held.update(zk)
+        assert held._xh == plain._xh and held._rh == plain._rh   # the estimate itself is untouched
+        after = held.value_list()
+        np.testing.assert_allclose(after, before, rtol=0, atol=1e-12)   # continuous at the update
+        c = np.subtract(before, plain.value_list())
+        for j in range(1, sub + 1):
+            plain.predict(T / sub)
+            held.predict(T / sub)
+            w = max(0.0, 1.0 - j / sub)
+            np.testing.assert_allclose(held.value_list(), np.add(plain.value_list(), c * w), rtol=0, atol=1e-12)
+            vp, vh = plain.value_list(), held.value_list()
+            steps_plain.append(np.linalg.norm(np.subtract(vp, prev_p)))
+            steps_held.append(np.linalg.norm(np.subtract(vh, prev_h)))
+            prev_p, prev_h = vp, vh
+    # the staircase is gone: the largest cycle-to-cycle step is a fraction of the uninterpolated one
+    # (a 100 Hz step of 0.485 x the noise spread over 5 cycles, plus the rate's share)
+    p99_plain, p99_held = np.percentile(steps_plain, 99), np.percentile(steps_held, 99)
+    assert p99_held < 0.4 * p99_plain, (p99_held, p99_plain)
+
+
+def test_interpolation_keeps_the_ramp_closed_form():
+    """On a ramp the line before and after an update coincide in the steady state: interpolation changes
+    nothing there (the closed form of the test above holds to 1e-9)."""
+    fc, lead, s = 15.0, 0.025, np.array([2.0, -1.0, 0.5])
+    a = alpha(fc)
+    f = make(min_cutoff_hz=fc, max_cutoff_hz=fc, threshold=0.0, lead_s=lead, interpolate=True)
+    f.reset(np.zeros(3))
+    t = 0.0
+    for k in range(1, 400):
+        for _ in range(5):
+            f.predict(T / 5)
+            t += T / 5
+            if k > 300:
+                np.testing.assert_allclose(f.value, s * (t + lead - T * (1 - a) / a), atol=1e-9)
+        f.update(s * k * T)
+
+
+def test_interpolation_after_a_reset_and_a_refused_sample():
+    f = make(interpolate=True)
+    f.reset(np.ones(3))
+    f.predict(T)
+    f.update(np.array([2.0, 1.0, 1.0]))
+    assert f.value_list() == pytest.approx([1.0, 1.0, 1.0], abs=1e-12)   # continuous with the reset value
+    f.reset(np.full(3, 4.0))                                              # a reset drops the pending step
+    np.testing.assert_array_equal(f.value, np.full(3, 4.0))
+    with pytest.raises(ValueError, match="finite"):
+        f.update(np.array([math.nan, 0.0, 0.0]))
+    np.testing.assert_array_equal(f.value, np.full(3, 4.0))
+
+
+def test_factory_passes_the_interpolation_flag():
+    cfg = Config()
+    cfg.filter.kind = "scheduled"
+    cfg.filter.scheduled.wrist_force.interpolate = True
+    assert make_filter(cfg.filter, "wrist_force", 100.0).interpolate is True
+    assert make_filter(cfg.filter, "wrist_torque", 100.0).interpolate is False
+
+
 def test_factory_builds_each_channel_with_its_thresholds_and_lead():
     cfg = Config()
     cfg.filter.kind = "scheduled"
@@ -173,6 +251,7 @@ def test_factory_builds_each_channel_with_its_thresholds_and_lead():
         assert isinstance(f, ScheduledLead)
         assert (f.threshold, f.span, f.lead_s, f.nominal_period_s) == (want.threshold, want.span, want.lead_s,
                                                                       1.0 / rate)
+        assert f.interpolate is want.interpolate is False   # off by default (config.py: the stiff-grip margin)
         assert (f.min_cutoff_hz, f.max_cutoff_hz, f.rate_cutoff_hz, f.schedule_cutoff_hz) == (
             sc.min_cutoff_hz, sc.max_cutoff_hz, sc.rate_cutoff_hz, sc.schedule_cutoff_hz)
 

@@ -166,6 +166,27 @@ def test_circles_lag_matches_the_filter_and_the_tcp_follows_the_hand(tmp_path):
     assert m["safety_events"] == {}
 
 
+def test_interpolated_scheduled_filter_removes_the_staircase_for_a_millisecond_of_lag(tmp_path):
+    """filter.scheduled.*.interpolate (a first-order hold of each 100 Hz correction over the sensor period):
+    in circles the 500 Hz command no longer steps by more than the acceleration cap allows per cycle
+    (capped cycles ~240 -> 0), the motion's jerk falls (LDLJ rises), and the lag grows by about a tenth of
+    the 10 ms hold: its T/2 delay acts on the corrections only, not on the predicted line (measured +1.1 ms)."""
+    runs = {}
+    for on in (False, True):
+        flag = "true" if on else "false"
+        _, s, log = sim(tmp_path, "circles", [f"filter.scheduled.wrist_force.interpolate={flag}",
+                                              f"filter.scheduled.wrist_torque.interpolate={flag}"], name=flag)
+        tw = np.asarray(log["/control/command"]["twist"])[:, :3]
+        runs[on] = (s["metrics"], np.percentile(np.linalg.norm(np.diff(tw, axis=0), axis=1), 99))
+    (off, step_off), (on, step_on) = runs[False], runs[True]
+    cap_step = load_config(None).safety.max_linear_accel_mps2 * load_config(None).control.period_s
+    assert off["limiter_cycles"].get("accel_cap", 0) > 100 and step_off == pytest.approx(cap_step, rel=1e-6)
+    assert on["limiter_cycles"].get("accel_cap", 0) == 0 and step_on < 0.7 * cap_step
+    assert on["ldlj"] > off["ldlj"] + 0.5
+    hold_ms = 1e3 / load_config(None).sensors.wrist_rate_hz
+    assert 0.05 * hold_ms <= on["phase_lag_ms"] - off["phase_lag_ms"] <= 0.2 * hold_ms
+
+
 # ------------------------------------------------------------------------------------------------
 # 2. static
 # ------------------------------------------------------------------------------------------------

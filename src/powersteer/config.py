@@ -284,6 +284,11 @@ class ScheduledChannel(Section):
     lead_s: float = F(0.025, "prediction lead: the sensor-to-host latency (the FT-150 stream's 8.3 ms on the "
                       "wire plus the URCap relay, protocols.md §2.2; ~10 ms) plus most of the 15 Hz low-pass's "
                       "own 10.6 ms delay; 25 ms tuned on the twin (docs/bench)", ge=0.0, le=0.1)
+    interpolate: bool = F(False, "fade each sample's correction in over one sensor period instead of stepping "
+                          "the output (core/filters/scheduled.py): the 500 Hz command then has no 100 Hz "
+                          "staircase for the acceleration cap to clip (circles on the twin: ~240 capped cycles -> "
+                          "0, LDLJ -22.7 -> -21.1), but the hold's T/2 delay costs +1 ms lag and the stiff-grip "
+                          "margin (stable to 4500 instead of 6000 N/m; docs/README.md): off by default")
 
 
 class ScheduledConfig(Section):
@@ -302,9 +307,10 @@ class ScheduledConfig(Section):
         "hand torque: the force channel's N scaled by the 0.18 m grip radius of law.deadband.alpha_ang (N·m)",
     )
     probe_force: ScheduledChannel = F(
-        ScheduledChannel(threshold=1.0, span=1.0, lead_s=0.0),
+        ScheduledChannel(threshold=1.0, span=1.0, lead_s=0.0, interpolate=False),
         "probe force: threshold above the probe's noise (~0.3 N max); no lead, so the estimate subtracted from "
-        "each wrist sample (SPEC §3.5) is not pushed further ahead of that older sample",
+        "each wrist sample (SPEC §3.5) is not pushed further ahead of that older sample; not interpolated (the "
+        "contact compensation and the force limit use its newest estimate)",
     )
 
 

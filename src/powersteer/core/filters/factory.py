@@ -71,7 +71,7 @@ def make_filter(cfg: FilterConfig, channel: str, sensor_rate_hz: float) -> Strea
         return ScheduledLead(period, min_cutoff_hz=sc.min_cutoff_hz, max_cutoff_hz=sc.max_cutoff_hz,
                              rate_cutoff_hz=sc.rate_cutoff_hz, schedule_cutoff_hz=sc.schedule_cutoff_hz,
                              threshold=sch.threshold, span=sch.span,
-                             lead_s=sch.lead_s)
+                             lead_s=sch.lead_s, interpolate=sch.interpolate)
     if kind == "butter_kalman":
         bw = ButterworthFilter(cfg.butterworth.order, cfg.butterworth.cutoff_hz, rate)
         kf = ForceKalman(period, sigma * math.sqrt(white_noise_gain(bw.sos)), q)

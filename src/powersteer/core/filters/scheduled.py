@@ -32,6 +32,19 @@ measurement rather than the raw one, so that the noise alone (|z| of a 0.3 N-per
 1.3 N) does not open the cut-off and the threshold can sit close to the deadband, where a slow
 estimate would let the arm overshoot a gentle approach. The first measurement sets x̂ = y = z and
 ṙ = 0 (k = 1).
+
+With ``interpolate`` the output is continuous at the measurement instants: a measurement moves the
+predicted line x̂ + ṙ·(τ + lead) at once, and the output would step by that much while the control
+loop runs at several times the sensor rate (a 100 Hz staircase in the velocity command, which the
+safety supervisor's acceleration cap then clips cycle after cycle). Instead the step c (the output
+just before the update minus the new line at τ = 0) is faded out linearly over the interval T that
+the update closed (the sensor period):
+
+    value = x̂_k + ṙ_k · (τ + lead) + c · max(0, 1 − τ / T)
+
+i.e. first-order hold of the corrections. It changes nothing in the steady state of a ramp (the old
+and new lines coincide, c = 0), delays a step's correction by T/2 on average, and leaves x̂, ṙ and
+the schedule untouched.
 """
 
 from __future__ import annotations
@@ -51,12 +64,12 @@ class ScheduledLead(StreamFilter):
     """Streaming force-scheduled low-pass with lead (see the module docstring)."""
 
     __slots__ = ("min_cutoff_hz", "max_cutoff_hz", "rate_cutoff_hz", "schedule_cutoff_hz", "threshold", "span",
-                 "lead_s", "_xh", "_yh", "_rh", "_tau", "_k")
+                 "lead_s", "interpolate", "_xh", "_yh", "_rh", "_tau", "_k", "_c", "_blend")
     kind = "scheduled"
 
     def __init__(
         self, nominal_period_s: float, *, min_cutoff_hz: float, max_cutoff_hz: float, rate_cutoff_hz: float,
-        schedule_cutoff_hz: float, threshold: float, span: float, lead_s: float,
+        schedule_cutoff_hz: float, threshold: float, span: float, lead_s: float, interpolate: bool = False,
     ) -> None:
         super().__init__(nominal_period_s)
         for name, v in (("min_cutoff_hz", min_cutoff_hz), ("max_cutoff_hz", max_cutoff_hz),
@@ -77,12 +90,15 @@ class ScheduledLead(StreamFilter):
         self.threshold = float(threshold)
         self.span = float(span)
         self.lead_s = float(lead_s)
+        self.interpolate = bool(interpolate)
         self.reset()
 
     def reset(self, z0: np.ndarray | None = None) -> None:
         """Uninitialised (z0 None), or as if z0 had been the first measurement."""
         self._tau = 0.0
         self._rh = [0.0, 0.0, 0.0]
+        self._c = [0.0, 0.0, 0.0]
+        self._blend = 0.0   # 0: no correction being faded out
         if z0 is None:
             self._xh = [0.0, 0.0, 0.0]
             self._k = 0   # measurements since the reset; 0: uninitialised
@@ -107,6 +123,7 @@ class ScheduledLead(StreamFilter):
 
     def update(self, z: np.ndarray) -> None:
         _, zl = check_measurement(z)
+        old = self.value_list() if self.interpolate and self._k else None
         T = self._tau if self._tau > 0.0 else self.nominal_period_s
         self._tau = 0.0
         if self._k == 0:
@@ -129,10 +146,19 @@ class ScheduledLead(StreamFilter):
             step = a * (zl[i] - xh[i])
             xh[i] += step
             rh[i] += ar * (step / T - rh[i])
+        if old is not None:
+            h = self.lead_s
+            self._c = [old[0] - xh[0] - rh[0] * h, old[1] - xh[1] - rh[1] * h, old[2] - xh[2] - rh[2] * h]
+            self._blend = T
 
     def value_list(self) -> list[float]:
-        h = self._tau + self.lead_s
+        tau = self._tau
+        h = tau + self.lead_s
         xh, rh = self._xh, self._rh
+        if tau < self._blend:
+            w = 1.0 - tau / self._blend
+            c = self._c
+            return [xh[0] + rh[0] * h + c[0] * w, xh[1] + rh[1] * h + c[1] * w, xh[2] + rh[2] * h + c[2] * w]
         return [xh[0] + rh[0] * h, xh[1] + rh[1] * h, xh[2] + rh[2] * h]
 
     @property
