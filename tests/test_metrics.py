@@ -486,7 +486,8 @@ def test_summarize_a_synthetic_run_gives_its_known_answers(synthetic):
     assert s["phase_lag_ms"] == pytest.approx(10.0, abs=1.0)
     assert s["lift_off_events"] == 2
     assert s["hands_off_drift_mm"] == pytest.approx(0.5 * (8.0 - 0.002 - 3.5), rel=0.01)
-    assert s["safety_events"] == {"speed_cap": 2}
+    assert s["safety_events"] == {}                      # the speed cap shapes, it is not an event
+    assert s["limiter_cycles"] == {"speed_cap": 100}     # 2 x 0.1 s at 2 ms
     assert 4.0 < s["contact_force_mean_n"] < 5.0 and s["contact_force_std_n"] > 0.5  # bounces widen it
     # static noise: raw in the sensor frame has sigma (0.3, 0.1, 0.08); base = R_z(-pi/2) swaps x and y
     raw_b = s["static_noise_raw_max_abs_n"]
@@ -545,3 +546,42 @@ def test_summarize_with_explicit_windows(synthetic):
 def test_summarize_of_a_log_without_truth_or_motion_gives_none():
     s = M.summarize({}, "empty")
     assert s["phase_lag_ms"] is None and s["coast_distance_mm"] is None and s["max_speed_mps"] is None
+
+
+def test_segment_summary_gives_each_labelled_segment_its_known_answers(tmp_path):
+    """The tour's per-segment view on the synthetic run labelled held / static / release / scan: each segment's
+    figures are those of its own window (the same known answers as the whole-run summary), its limiter cycles
+    are counted, and the bench's targets are judged where a segment is about one."""
+    from powersteer.config import Config
+    from powersteer.record import read_log
+
+    t = np.arange(0, 8.0, 0.002)
+    seg = np.select([t < 0.2, t < 1.5, t < 4.5], ["held", "static", "release"], "scan")
+    d = _synthetic_run(tmp_path / "run.mcap", segments=seg)
+    log = read_log(tmp_path / "run.mcap")
+    rows = M.segment_summary(log, config=Config())
+    assert [r["segment"] for r in rows] == ["static", "release", "scan"]        # "held" is skipped
+    static, release, scan = rows
+    assert (static["t0_s"], static["t1_s"]) == (pytest.approx(0.2), pytest.approx(t[t < 1.5][-1]))
+    # static: raw / filtered max |noise| over the segment after the settle time, base frame x = sensor y
+    settle = Config().analysis.window_settle_s
+    m = (t >= 0.2 + settle) & (t < 1.5)
+    raw = np.max(np.abs(d["raw"][m, :3] - d["raw"][m, :3].mean(axis=0)), axis=0)[[1, 0, 2]]
+    filt = np.max(np.abs(d["F_filt"][m] - d["F_filt"][m].mean(axis=0)), axis=0)
+    assert static["noise_reduction"] == pytest.approx(np.min(raw / filt), rel=1e-12)
+    assert static["targets"]["noise_reduction"]["met"] is bool(np.min(raw / filt) >= 3.0)
+    # release: the first-order coast of the whole-run test, and the speed at the release
+    assert release["coast_distance_mm"] == pytest.approx(d["tau"] * (d["v_rel"] - 0.001) * 1e3,
+                                                         abs=d["v_rel"] * 2e-3 * 1e3)
+    assert release["release_speed_mps"] == pytest.approx(d["v_rel"], rel=0.07)   # ± one 2 ms sample of decay
+    assert release["limiter_cycles"] == {"speed_cap": 100}                      # 2 x 0.1 s at 2 ms
+    assert "targets" not in release                                             # a 5 N-release target only
+    # scan: the two lift-offs miss the target of none
+    assert scan["lift_off_events"] == 2 and scan["limiter_cycles"] == {}
+    assert scan["targets"] == {"lift_off_events": {"target": "<= 0", "met": False}}
+    # the whole-run summary counts the same limiter cycles and gives the release speed
+    s = M.summarize(log, "synthetic")
+    assert s["limiter_cycles"] == {"speed_cap": 100}
+    assert s["release_speed_mps"] == pytest.approx(release["release_speed_mps"], rel=1e-12)
+    # unlabelled runs have no segments
+    assert M.segment_summary({k: v for k, v in log.items() if k != "/truth"}) == []

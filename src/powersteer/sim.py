@@ -74,7 +74,7 @@ def run_sim(
     record: bool = True,
 ) -> dict[str, Any]:
     """Run ``scenario`` on the twin; return the summary (see :func:`powersteer.analysis.metrics.summarize`)."""
-    from powersteer.analysis.metrics import summarize
+    from powersteer.analysis.metrics import segment_summary, summarize
     from powersteer.calibrate import apply_calibration
     from powersteer.twin import Twin
 
@@ -170,10 +170,12 @@ def run_sim(
         # the scenario's window: from the first cycle after arming to the end
         windowed = {name: tab.window(t0 + 0.5 * period, t0 + sim_seconds + 1e-9) for name, tab in log.items()}
         summary["metrics"] = summarize(windowed, scenario, config=cfg)
+        summary["segments"] = segment_summary(windowed, config=cfg)
         if plots:
             summary["plots"] = _plots(windowed, out, cfg)
     else:
         summary["metrics"] = None
+        summary["segments"] = None
     if snapshot:
         summary["snapshot"] = _snapshot(twin, out)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")

@@ -28,6 +28,7 @@ __all__ = [
     "CoastResult",
     "ForceStats",
     "static_noise",
+    "segment_summary",
     "resample",
     "xcorr_lag",
     "frequency_response",
@@ -669,6 +670,10 @@ def _fnone(x: float | None, scale: float = 1.0) -> float | None:
     return float(x) * scale
 
 
+#: command reasons that shape a healthy command (caps and slew limit), as opposed to faults and fixtures
+LIMITER_REASONS = frozenset({"speed_cap", "angular_speed_cap", "accel_cap"})
+
+
 def summarize(
     log_tables: Mapping[str, Any], scenario: Any = None, *, config: Config | AnalysisConfig | None = None
 ) -> dict[str, Any]:
@@ -689,15 +694,18 @@ def summarize(
     (``frames.wrist_zyx_rad``) vs filtered hand force; ``hand_force_mean_n``, ``hand_force_rms_n``,
     ``hand_force_peak_n``, ``hand_force_p95_n``, ``hand_work_j``; ``max_speed_mps``;
     ``coast_distance_mm`` (∫|v|dt from the release until the robot stops: slow drift afterwards is
-    ``hands_off_drift_mm``'s) and ``stop_time_ms``: the worst over all releases (stop time and distance
+    ``hands_off_drift_mm``'s), ``release_speed_mps`` (the TCP speed at that release) and ``stop_time_ms``:
+    the worst over all releases (stop time and distance
     run to the release window's end when the robot never dropped below the stop speed in it);
     ``contact_force_mean_n``, ``contact_force_std_n``, ``contact_force_ptp_n`` over the holds;
     ``lift_off_events``: count in the holds (over the whole run when there is contact but no hold);
     ``hands_off_drift_mm``: worst over hands-off windows; ``phase_lag_ms``: filtered behind true hand
     force by cross-correlation (twin runs with motion only); ``velocity_tracking_rms_mps``,
     ``velocity_tracking_max_mps``; ``sparc`` and ``ldlj`` of the speed in the longest hands-on run;
-    ``safety_events``: {reason: number of onsets} for every command reason except ``fixture`` and
-    ``not_armed``.
+    ``safety_events``: {reason: number of onsets} for every command reason except ``fixture``,
+    ``not_armed`` and the shaping limits; ``limiter_cycles``: {reason: number of cycles} for those limits
+    (``LIMITER_REASONS``: the speed caps and the acceleration cap, which shape a healthy command; their
+    onsets alone would not tell a one-cycle clip from a held limit).
     """
     if isinstance(config, Config):
         acfg, wrist_zyx = config.analysis, config.frames.wrist_zyx_rad
@@ -715,6 +723,7 @@ def summarize(
             "hand_work_j",
             "max_speed_mps",
             "coast_distance_mm",
+            "release_speed_mps",
             "stop_time_ms",
             "contact_force_mean_n",
             "contact_force_std_n",
@@ -727,6 +736,7 @@ def summarize(
             "sparc",
             "ldlj",
             "safety_events",
+            "limiter_cycles",
         )
     )
     out["scenario"] = scenario if isinstance(scenario, str) else _get(scenario, "name")
@@ -831,7 +841,7 @@ def summarize(
     if t_h is not None and t_s is not None:
         rel = release_times(t_h, f_h, acfg.release_force_n, acfg.grasp_force_n)
         grasps = t_h[1:][hands_on[1:] & ~hands_on[:-1]]
-        dists, stops = [], []
+        dists, stops, speeds = [], [], []
         for tr in rel:
             later = grasps[grasps > tr]
             t_end = float(later[0]) if later.size else float(t_s[-1])
@@ -840,8 +850,11 @@ def summarize(
             c = coasting(t_s, twist, float(tr), acfg.stop_speed_mps, t_end)
             dists.append(c.distance_to_stop_m)
             stops.append(c.stop_time_s if math.isfinite(c.stop_time_s) else t_end - tr)
+            speeds.append(float(np.interp(tr, t_s, speed_of(twist))))
         if dists:
-            out["coast_distance_mm"] = max(dists) * 1e3
+            worst = int(np.argmax(dists))
+            out["coast_distance_mm"] = dists[worst] * 1e3
+            out["release_speed_mps"] = speeds[worst]
             out["stop_time_ms"] = max(stops) * 1e3
 
     # -- contact during holds, lift-offs -------------------------------------------------------
@@ -913,16 +926,89 @@ def summarize(
     # -- safety interventions ------------------------------------------------------------------
     if cmd is not None and "reasons" in cmd:
         counts: dict[str, int] = {}
+        cycles: dict[str, int] = {}
         prev: set[str] = set()
         for rs in cmd["reasons"]:
             cur = set(rs) if isinstance(rs, list | tuple | np.ndarray) else set()
             for r in cur - prev:
-                if r not in ("fixture", "not_armed"):
+                if r not in ("fixture", "not_armed") and r not in LIMITER_REASONS:
                     counts[r] = counts.get(r, 0) + 1
+            for r in cur & LIMITER_REASONS:
+                cycles[r] = cycles.get(r, 0) + 1
             prev = cur
         out["safety_events"] = counts
+        out["limiter_cycles"] = cycles
 
     for k, v in out.items():
         if isinstance(v, float) and not math.isfinite(v):
             out[k] = None
     return out
+
+
+#: the figures :func:`segment_summary` keeps for a segment, by its name (others: ``DEFAULT_SEGMENT_KEYS``)
+SEGMENT_KEYS: dict[str, tuple[str, ...]] = {
+    "static": ("noise_reduction", "static_noise_raw_max_abs_n", "static_noise_filtered_max_abs_n",
+               "hands_off_drift_mm"),
+    "circles": ("phase_lag_ms", "hand_force_rms_n", "max_speed_mps", "sparc"),
+    "stroke": ("phase_lag_ms", "hand_force_peak_n", "max_speed_mps", "sparc"),
+    "release": ("coast_distance_mm", "release_speed_mps", "stop_time_ms"),
+    "scan": ("contact_force_mean_n", "contact_force_std_n", "lift_off_events", "max_speed_mps"),
+    "palpation": ("contact_force_mean_n", "contact_force_std_n", "lift_off_events", "max_speed_mps"),
+}
+DEFAULT_SEGMENT_KEYS = ("hand_force_rms_n", "max_speed_mps")
+
+
+def segment_summary(log_tables: Mapping[str, Any], *, config: Config | AnalysisConfig | None = None
+                    ) -> list[dict[str, Any]]:
+    """Per-segment figures of a run whose ``/truth`` labels its scenario segments (the twin's tour): each
+    segment's window of every table through :func:`summarize`, keeping the figures that segment exists to
+    show (``SEGMENT_KEYS``) and its limiter cycles. ``noise_reduction`` is min over x, y, z of raw / filtered
+    static max |noise|. The ``held`` label (before the scenario starts) is skipped; [] without labels.
+
+    With a full :class:`Config`, a segment that one of the bench's targets (``evaluation.target_*``, issue 6)
+    is about carries ``targets``: {figure: {"target": text, "met": bool}} — static noise reduction, circles
+    lag, lift-offs in a scan or palpation. (The coast target is for a 5 N release; the tour's release is
+    faster, so its coast is shown with its release speed, not judged.)"""
+    truth = log_tables.get("/truth")
+    if truth is None or len(truth) < 2 or "segment" not in truth:
+        return []
+    t = np.asarray(truth.t, float)
+    lab = np.asarray(truth["segment"])
+    change = np.flatnonzero(lab[1:] != lab[:-1]) + 1
+    starts, ends = np.concatenate([[0], change]), np.concatenate([change, [lab.size]])
+    out: list[dict[str, Any]] = []
+    for i0, i1 in zip(starts, ends, strict=True):
+        name = str(lab[i0])
+        if name == "held" or i1 - i0 < 2:
+            continue
+        t0, t1 = float(t[i0]), float(t[i1 - 1])
+        windowed = {k: tab.window(t0, t1) for k, tab in log_tables.items()}
+        m = summarize(windowed, name, config=config)
+        raw, filt = m.get("static_noise_raw_max_abs_n"), m.get("static_noise_filtered_max_abs_n")
+        m["noise_reduction"] = (min(r / f for r, f in zip(raw, filt, strict=True) if f > 0)
+                                if raw and filt and any(f > 0 for f in filt) else None)
+        row: dict[str, Any] = {"segment": name, "t0_s": t0, "t1_s": t1}
+        row.update({k: m.get(k) for k in SEGMENT_KEYS.get(name, DEFAULT_SEGMENT_KEYS)})
+        row["limiter_cycles"] = m.get("limiter_cycles") or {}
+        if isinstance(config, Config):
+            targets = _segment_targets(name, row, config.evaluation)
+            if targets:
+                row["targets"] = targets
+        out.append(row)
+    return out
+
+
+def _segment_targets(name: str, row: Mapping[str, Any], ev: Any) -> dict[str, dict[str, Any]]:
+    def check(key: str, text: str, ok: Callable[[Any], bool]) -> dict[str, dict[str, Any]]:
+        v = row.get(key)
+        return {key: {"target": text, "met": v is not None and bool(ok(v))}}
+
+    if name == "static":
+        return check("noise_reduction", f">= {ev.target_noise_reduction:g}x",
+                     lambda v: v >= ev.target_noise_reduction)
+    if name == "circles":
+        return check("phase_lag_ms", f"|lag| <= {ev.target_phase_lag_ms:g} ms",
+                     lambda v: abs(v) <= ev.target_phase_lag_ms)
+    if name in ("scan", "palpation"):
+        return check("lift_off_events", f"<= {ev.target_lift_offs}", lambda v: v <= ev.target_lift_offs)
+    return {}

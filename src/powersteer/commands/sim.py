@@ -81,9 +81,34 @@ def print_summary(summary: dict, stream: Any = sys.stdout) -> None:
     print(f"{'-' * w}  {'-' * 30}", file=stream)
     for k, v in rows:
         print(f"{k:<{w}}  {_fmt(v)}", file=stream)
+    print_segments(summary.get("segments") or [], stream)
     print(f"\noutput: {summary['out_dir']}/ (log.mcap, summary.json"
           + (", " + ", ".join(p.rsplit('/', 1)[-1] for p in summary.get("plots", [])) if summary.get("plots") else "")
           + (", snapshot.png" if str(summary.get("snapshot", "")).endswith(".png") else "") + ")", file=stream)
+
+
+def print_segments(segments: list, stream: Any = sys.stdout) -> None:
+    """The per-segment figures of a multi-segment scenario (the tour), with the bench's targets they meet."""
+    if len(segments) < 2:
+        return
+    rows = []
+    for seg in segments:
+        name = f"{seg['segment']} ({seg['t1_s'] - seg['t0_s']:.1f} s)"
+        targets = seg.get("targets") or {}
+        keys = [k for k in seg if k not in ("segment", "t0_s", "t1_s", "limiter_cycles", "targets")]
+        for k in keys:
+            tg = targets.get(k)
+            rows.append((name, k, _fmt(seg[k]), f"{tg['target']}: {'met' if tg['met'] else 'MISSED'}" if tg else ""))
+            name = ""
+        rows.append((name, "limiter_cycles", _fmt(seg["limiter_cycles"]), ""))
+    w0 = max(len("segment"), *(len(r[0]) for r in rows))
+    w1 = max(len(r[1]) for r in rows)
+    w2 = max(len("value"), *(len(r[2]) for r in rows))
+    print(f"\nper segment (targets: evaluation.target_*)\n{'segment':<{w0}}  {'figure':<{w1}}  {'value':<{w2}}  target",
+          file=stream)
+    print(f"{'-' * w0}  {'-' * w1}  {'-' * w2}  {'-' * 6}", file=stream)
+    for r in rows:
+        print(f"{r[0]:<{w0}}  {r[1]:<{w1}}  {r[2]:<{w2}}  {r[3]}".rstrip(), file=stream)
 
 
 def run(args: argparse.Namespace) -> int:
