@@ -15,6 +15,7 @@ REALTIME_FILES = frozenset(
     {
         "test_run_e2e.py",
         "test_run_faults.py",
+        "test_run_rebias.py",
         "test_run_startup.py",
         "test_emulate_cli.py",
         "test_emulator_ur.py",

@@ -31,8 +31,6 @@ from powersteer.hardware import (
 from powersteer.record import read_log
 from test_run_helpers import bench, cmd_speed, make_config, session
 
-pytestmark = pytest.mark.realtime
-
 #: a bound of this many standard deviations (two-sided, per axis: 6e-5 of false alarms under Gaussian noise)
 K_SIGMA = 4.0
 
