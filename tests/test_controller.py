@@ -245,3 +245,21 @@ def test_probe_noise_in_air_does_not_reach_the_hand_estimate():
     ungated, _ = hand_z_spread(["contact.gate_low_n=0", "contact.gate_high_n=1e-9"])
     assert gated == 0.0 and not cmd.twist_base.any()
     assert ungated > 0.005      # the seed's eq. 12 applied in air adds the probe's (filtered) noise
+
+
+def test_a_cancelled_rebias_keeps_the_old_offsets_and_a_later_one_completes():
+    b = Bench(Config())
+    b.rebias()
+    w0, p0 = b.ctl.wrist_offset.copy(), b.ctl.probe_offset.copy()
+    last = b.ctl.last_rebias
+    b.raw_bias = b.raw_bias + np.array([2.0, 0, 0, 0, 0, 0])     # the sensor's zero slips by 2 N
+    b.ctl.start_rebias(100)
+    b.run(0.2)                                                   # 20 of the 100 wrist readings
+    assert b.ctl.rebiasing and not b.ctl.arm()                   # no motion while averaging
+    assert b.ctl.cancel_rebias() and not b.ctl.rebiasing
+    assert not b.ctl.cancel_rebias()                             # nothing left to cancel
+    np.testing.assert_array_equal(b.ctl.wrist_offset, w0)
+    np.testing.assert_array_equal(b.ctl.probe_offset, p0)
+    assert b.ctl.last_rebias is last and not b.ctl.armed
+    b.rebias()                                                   # a complete one takes the slip
+    np.testing.assert_allclose(b.ctl.wrist_offset - w0, [2.0, 0, 0, 0, 0, 0], atol=1e-9)

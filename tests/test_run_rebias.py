@@ -179,6 +179,55 @@ def test_a_wrist_jump_is_cleared_by_an_in_run_rebias_and_a_hand_on_the_tool_refu
     assert np.all(speed[(tc >= t_avg[1])] == 0.0)                   # zero while averaging and after the refusal
 
 
+def test_a_dropout_during_the_average_cancels_it_and_the_old_offsets_stay(tmp_path):
+    """The wrist stream stops while the rebias averages: the average is cancelled (readings from before and after a
+    reconnection are not one still set), the old offsets stay; once the sensor is back a rebias completes."""
+    pytest.importorskip("rtde_control")
+    cfg = make_config()
+    box: dict[str, FaultWorld] = {}
+
+    def wrap(world, sess):  # noqa: ANN001, ANN202
+        box["fw"] = FaultWorld(world, sess.cfg, clock=time.monotonic)
+        return box["fw"]
+
+    result: dict[str, bool] = {}
+    with bench(cfg, "circles", 0) as emu:
+        s = session(cfg, emu, tmp_path, wrap_world=wrap)
+        th = threading.Thread(target=s.run, daemon=True)
+        th.start()
+        try:
+            _wait(s.armed.is_set, 30.0, "the session to arm")
+            time.sleep(0.3)
+            ctl = s.controller
+            w0, p0 = ctl.wrist_offset.copy(), ctl.probe_offset.copy()
+            rb = threading.Thread(target=lambda: result.setdefault("first", s.rebias()), daemon=True)
+            rb.start()
+            _wait(lambda: ctl.rebiasing, 5.0, "the average to begin")
+            box["fw"].inject(Fault("dropout", "wrist", duration_s=0.5))
+            rb.join(timeout=10.0)
+            cancelled = s.rebias_message
+            assert not ctl.rebiasing
+            np.testing.assert_array_equal(ctl.wrist_offset, w0)
+            np.testing.assert_array_equal(ctl.probe_offset, p0)
+            _wait(lambda: Reason.WRIST_STALE not in s.loop.last_command.reasons, 5.0, "the wrist to come back")
+            result["second"] = s.rebias()
+            second = s.rebias_message
+        finally:
+            s.request_stop()
+            th.join(timeout=15.0)
+    assert s.exit_code == 0, s.messages
+    print(f"\n{cancelled}\n{second}")
+    assert result["first"] is False
+    assert cancelled.startswith("rebias cancelled: wrist_stale") and "old offsets are kept" in cancelled
+    assert result["second"] is True, second
+    ev = _events(read_log(tmp_path / "log.mcap"))
+    t_avg = [t for t, x in ev if x.startswith("rebias: averaging")]
+    t_cancel = _first(ev, "rebias cancelled")
+    t_stale = next(t for t, x in ev if x == "fault: wrist_stale" and t > t_avg[0])
+    # cancelled in the cycle the stale fault is seen, not when the sensor returns
+    assert t_avg[0] < t_stale <= t_cancel < t_stale + 2 * cfg.control.period_s
+
+
 # --------------------------------------------------------------------------------------------
 # The decision before averaging, with numbers
 # --------------------------------------------------------------------------------------------

@@ -369,7 +369,6 @@ class RunSession:
         self.rebias_message: str | None = None
         self._rb_phase: str | None = None       # None, "stopping" (waiting for stillness) or "averaging"
         self._rb_until = 0.0                     # the phase's deadline (time.monotonic)
-        self._rb_answered = False                # the waiting rebias() has its answer (a late result is reported)
         self._rb_before: tuple[np.ndarray, np.ndarray] | None = None
         self._rb_jump: Reason | None = None      # the sensor jump latched when the average began
         self._notes: deque[str] = deque()        # messages from other threads, said by the loop thread
@@ -402,7 +401,9 @@ class RunSession:
         loaded (:func:`rebias_refusal`), the controller averages ``bias.samples`` readings of each sensor with its
         stillness check, each wrist reading minus the gravity model's wrench at its pose (the start-up's rebias,
         :meth:`~powersteer.core.controller.Controller.start_rebias`). A refusal (moving, a fault, tilted without a
-        gravity calibration, a hand on the tool) keeps the old offsets; :attr:`rebias_message` and the operator's
+        gravity calibration, a hand on the tool) keeps the old offsets, and so does an average that a fault
+        interrupts or that does not finish within the averaging's time-out (it is cancelled:
+        :meth:`~powersteer.core.controller.Controller.cancel_rebias`); :attr:`rebias_message` and the operator's
         messages say why and what to do.
 
         The Robotiq's own zero command is not sent in-run: it zeroes the raw reading at the current orientation,
@@ -787,8 +788,7 @@ class RunSession:
         ctl, loop, cfg = self.controller, self.loop, self.cfg
         if self._rebias_req.is_set():
             self._rebias_req.clear()
-            if self._rb_phase is None or (self._rb_phase == "averaging" and self._rb_answered):
-                # a new request, or one that starts over an average that timed out waiting for samples
+            if self._rb_phase is None:
                 armed = ctl.armed
                 if armed:
                     ctl.disarm()   # the command goes to zero under the safety block's slew limit
@@ -796,7 +796,6 @@ class RunSession:
                 self.say("rebias requested: hands off the tool" + ("; stopping motion first" if armed else ""))
                 self._rb_phase = "stopping"
                 self._rb_until = t + cfg.run.rebias_settle_timeout_s
-                self._rb_answered = False
             else:
                 self.say("a rebias is already running; wait for its result")
         phase = self._rb_phase
@@ -827,7 +826,16 @@ class RunSession:
                                     f"{cfg.run.rebias_settle_timeout_s:g} s (run.rebias_settle_timeout_s); "
                                     "rebias again (r + Enter)")
         elif phase == "averaging":
-            if not ctl.rebiasing:
+            bad = rebias_refusal(cfg, faults=faults, speed_mps=0.0, angular_speed_rps=0.0, tilt_rad=0.0,
+                                 gravity_identified=True, probe_present=self.probe is not None)
+            if ctl.rebiasing and bad is not None:
+                # a fault while averaging (a dropout, a stale robot state): the readings around it are not one
+                # still, hands-off set; the average is abandoned and the old offsets kept
+                ctl.cancel_rebias()
+                self._rebias_finish(t, False, "rebias cancelled: " + bad.message.removeprefix("rebias refused: ")
+                                    + ". The old offsets are kept"
+                                    + (f" and {ctl.safety.jump.value} stays latched" if ctl.safety.jump else ""))
+            elif not ctl.rebiasing:
                 rb = ctl.last_rebias
                 if rb.applied:
                     w0, p0 = self._rb_before
@@ -847,14 +855,13 @@ class RunSession:
                         "are kept" + (f" and {ctl.safety.jump.value} stays latched" if ctl.safety.jump else "")
                         + ". Take your hands off the tool, keep the robot still, then rebias again (r + Enter)"),
                         event=f"rebias: {rb.message}")
-            elif t >= self._rb_until and not self._rb_answered:
+            elif t >= self._rb_until:
+                ctl.cancel_rebias()
                 why = self.wrist.last_error or "no error"
-                msg = (f"rebias not finished within {self._rebias_timeout_s():.1f} s: the sensors stopped sending? "
-                       f"(wrist: {why}). It completes, and is reported, when their samples come again; r + Enter "
-                       "starts it over")
-                loop.event(t, "rebias timed out waiting for samples")
-                self.say(msg)
-                self._rebias_answer(False, msg)
+                self._rebias_finish(t, False, (
+                    f"rebias cancelled: not finished within {self._rebias_timeout_s():.1f} s (the sensors stopped "
+                    f"sending? wrist: {why}); the old offsets are kept. Rebias again (r + Enter)"),
+                    event="rebias timed out waiting for samples: cancelled")
 
     def _rebias_finish(self, t: float, ok: bool, message: str, event: str | None = None) -> None:
         self.loop.event(t, event if event is not None else ("rebias done" if ok else message))
@@ -866,7 +873,6 @@ class RunSession:
         with self._rebias_done:
             self.rebias_message = message
             self._rebias_result = ok
-            self._rb_answered = True
             self._rebias_gen += 1
             self._rebias_done.notify_all()
 

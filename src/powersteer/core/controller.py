@@ -194,6 +194,15 @@ class Controller:
     def rebiasing(self) -> bool:
         return self._rebias is not None
 
+    def cancel_rebias(self) -> bool:
+        """Abandon a running average (True if one ran): the old offsets, filters and latches are kept, the
+        controller stays disarmed. For an average that a fault interrupted (a dropout mixes readings from
+        before and after a reconnection) or that ran out of time."""
+        if self._rebias is None:
+            return False
+        self._rebias = None
+        return True
+
     def _feed_rebias(self, wrist_raw: np.ndarray | None, R_wrist: np.ndarray | None,
                      probe_raw: np.ndarray | None) -> None:
         assert self._rebias is not None
