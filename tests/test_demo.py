@@ -29,6 +29,9 @@ def test_demo_prints_each_segment_against_the_bench_targets(tmp_path, capsys):
     v = segs["release"]["release_speed_mps"]
     assert 0.07 < v < 0.13
     assert segs["release"]["coast_distance_mm"] <= (v * v / (2 * a) + 0.035 * v) * 1e3
+    # let go, the robot holds its pose: after the release's coast and after the scan's lift
+    assert segs["release"]["hands_off_drift_mm"] < 0.05 and segs["scan"]["hands_off_drift_mm"] < 0.05
+    assert s["metrics"]["hands_off_drift_mm"] < 0.05
     # the shaping limits are counted in cycles per segment, not as safety events; no fault in the tour
     assert set(s["metrics"]["safety_events"]) <= {"probe_force_limit", "workspace"}
     assert sum(sum(r["limiter_cycles"].values()) for r in s["segments"]) <= sum(

@@ -403,7 +403,7 @@ def test_bad_input_is_a_clear_error():
 # ------------------------------------------------------------------------------------------------
 # summarize: a synthetic run with known answers, through the recorder
 # ------------------------------------------------------------------------------------------------
-def _synthetic_run(path, segments=None):
+def _synthetic_run(path, segments=None, grip=None):
     from powersteer.core.types import Command, ProbeSample, Reason, RobotState, WrenchSample
     from powersteer.record import Recorder
 
@@ -457,6 +457,8 @@ def _synthetic_run(path, segments=None):
                 ),
             )
             extra = {} if segments is None else {"segment": str(segments[i])}
+            if grip is not None:
+                extra["grip"] = bool(grip[i])
             rec.truth(t[i], np.concatenate([F_true[i], np.zeros(3)]), probe_true[i], pose[i], **extra)
     return dict(t=t, raw=raw, F_filt=F_filt, v_rel=v_rel, tau=tau, vx=vx, probe=probe_true, pose=pose)
 
@@ -585,3 +587,26 @@ def test_segment_summary_gives_each_labelled_segment_its_known_answers(tmp_path)
     assert s["release_speed_mps"] == pytest.approx(release["release_speed_mps"], rel=1e-12)
     # unlabelled runs have no segments
     assert M.segment_summary({k: v for k, v in log.items() if k != "/truth"}) == []
+
+
+def test_release_and_drift_follow_the_twins_grip_where_it_is_recorded(tmp_path):
+    """With the twin's grip flag in /truth, the release is the hand letting go of the tool (5.0 s here), not the
+    hand force falling below analysis.release_force_n (3.0 s: the hand still holds the tool, and the robot's
+    0.5 mm/s from 3.5 s on is the hand's doing): drift counts from then, and the coast after it is that of a
+    robot already below the stop speed (0); every other figure is the same as without the flag."""
+    from powersteer.config import AnalysisConfig
+    from powersteer.record import read_log
+
+    t = np.arange(0, 8.0, 0.002)
+    _synthetic_run(tmp_path / "grip.mcap", grip=t < 5.0)
+    _synthetic_run(tmp_path / "plain.mcap")
+    s = M.summarize(read_log(tmp_path / "grip.mcap"), "synthetic")
+    s0 = M.summarize(read_log(tmp_path / "plain.mcap"), "synthetic")
+    settle = AnalysisConfig().window_settle_s
+    assert s["hands_off_drift_mm"] == pytest.approx(0.5 * (8.0 - 0.002 - (5.0 + settle)), rel=0.01)
+    assert s0["hands_off_drift_mm"] == pytest.approx(0.5 * (8.0 - 0.002 - 3.5), rel=0.01)
+    assert s["coast_distance_mm"] == 0.0 and s["stop_time_ms"] == 0.0
+    assert s["release_speed_mps"] == pytest.approx(0.0005, rel=1e-9)
+    assert s0["coast_distance_mm"] == pytest.approx(1.51, abs=0.01)        # the force release's coast at 3.0 s
+    changed = {"hands_off_drift_mm", "coast_distance_mm", "stop_time_ms", "release_speed_mps"}
+    assert {k: v for k, v in s.items() if k not in changed} == {k: v for k, v in s0.items() if k not in changed}

@@ -693,13 +693,15 @@ def summarize(
     the static window, raw wrist force rotated to the base frame with the home rotation
     (``frames.wrist_zyx_rad``) vs filtered hand force; ``hand_force_mean_n``, ``hand_force_rms_n``,
     ``hand_force_peak_n``, ``hand_force_p95_n``, ``hand_work_j``; ``max_speed_mps``;
-    ``coast_distance_mm`` (∫|v|dt from the release until the robot stops: slow drift afterwards is
+    ``coast_distance_mm`` (∫|v|dt from the release — the twin's grip let go where ``/truth`` records it,
+    else the hand force falling below ``release_force_n`` — until the robot stops: slow drift afterwards is
     ``hands_off_drift_mm``'s), ``release_speed_mps`` (the TCP speed at that release) and ``stop_time_ms``:
     the worst over all releases (stop time and distance
     run to the release window's end when the robot never dropped below the stop speed in it);
     ``contact_force_mean_n``, ``contact_force_std_n``, ``contact_force_ptp_n`` over the holds;
     ``lift_off_events``: count in the holds (over the whole run when there is contact but no hold);
-    ``hands_off_drift_mm``: worst over hands-off windows; ``phase_lag_ms``: filtered behind true hand
+    ``hands_off_drift_mm``: worst over hands-off windows (where ``/truth`` records the twin's ``grip``:
+    the windows in which the hand does not hold the tool); ``phase_lag_ms``: filtered behind true hand
     force by cross-correlation (twin runs with motion only); ``velocity_tracking_rms_mps``,
     ``velocity_tracking_max_mps``; ``sparc`` and ``ldlj`` of the speed in the longest hands-on run;
     ``safety_events``: {reason: number of onsets} for every command reason except ``fixture``,
@@ -767,6 +769,11 @@ def summarize(
     src = truth if truth is not None and "hand_wrench_base" in truth else cmd
     if src is not None and "hand_wrench_base" in src:
         t_h, f_h = _clean(np.asarray(src.t, float), np.asarray(src["hand_wrench_base"], float)[:, :3])
+    # the twin records whether the hand holds the tool at all (a hand easing off below release_force_n at the
+    # end of a slide still holds it and moves it): releases, grasps and hands-off drift follow it where it is
+    t_g = grip = None
+    if truth is not None and "grip" in truth:
+        t_g, grip = _clean(np.asarray(truth.t, float), np.asarray(truth["grip"], bool))
     # -- contact force: truth if present, else filtered ---------------------------------------
     t_c = f_c = None
     src_c = truth if truth is not None and "probe_force_base" in truth else cmd
@@ -839,8 +846,12 @@ def summarize(
 
     # -- releases: coasting and stop time ------------------------------------------------------
     if t_h is not None and t_s is not None:
-        rel = release_times(t_h, f_h, acfg.release_force_n, acfg.grasp_force_n)
-        grasps = t_h[1:][hands_on[1:] & ~hands_on[:-1]]
+        if grip is not None:
+            rel = t_g[1:][~grip[1:] & grip[:-1]]
+            grasps = t_g[1:][grip[1:] & ~grip[:-1]]
+        else:
+            rel = release_times(t_h, f_h, acfg.release_force_n, acfg.grasp_force_n)
+            grasps = t_h[1:][hands_on[1:] & ~hands_on[:-1]]
         dists, stops, speeds = [], [], []
         for tr in rel:
             later = grasps[grasps > tr]
@@ -881,8 +892,11 @@ def summarize(
             )
 
     # -- drift ---------------------------------------------------------------------------------
-    if off_w and t_s is not None:
-        drifts = [hands_off_drift(t_s, pose, w) for w in off_w if np.count_nonzero(_mask_window(t_s, w))]
+    drift_w = off_w
+    if _get(scenario, "hands_off_s") is None and grip is not None:
+        drift_w = _runs(t_g, ~grip, acfg.min_window_s, acfg.window_settle_s)
+    if drift_w and t_s is not None:
+        drifts = [hands_off_drift(t_s, pose, w) for w in drift_w if np.count_nonzero(_mask_window(t_s, w))]
         if drifts:
             out["hands_off_drift_mm"] = max(drifts) * 1e3
 
@@ -951,9 +965,11 @@ SEGMENT_KEYS: dict[str, tuple[str, ...]] = {
                "hands_off_drift_mm"),
     "circles": ("phase_lag_ms", "hand_force_rms_n", "max_speed_mps", "sparc"),
     "stroke": ("phase_lag_ms", "hand_force_peak_n", "max_speed_mps", "sparc"),
-    "release": ("coast_distance_mm", "release_speed_mps", "stop_time_ms"),
-    "scan": ("contact_force_mean_n", "contact_force_std_n", "lift_off_events", "max_speed_mps"),
-    "palpation": ("contact_force_mean_n", "contact_force_std_n", "lift_off_events", "max_speed_mps"),
+    "release": ("coast_distance_mm", "release_speed_mps", "stop_time_ms", "hands_off_drift_mm"),
+    "scan": ("contact_force_mean_n", "contact_force_std_n", "lift_off_events", "max_speed_mps",
+             "hands_off_drift_mm"),
+    "palpation": ("contact_force_mean_n", "contact_force_std_n", "lift_off_events", "max_speed_mps",
+                  "hands_off_drift_mm"),
 }
 DEFAULT_SEGMENT_KEYS = ("hand_force_rms_n", "max_speed_mps")
 
