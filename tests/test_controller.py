@@ -263,3 +263,25 @@ def test_a_cancelled_rebias_keeps_the_old_offsets_and_a_later_one_completes():
     assert b.ctl.last_rebias is last and not b.ctl.armed
     b.rebias()                                                   # a complete one takes the slip
     np.testing.assert_allclose(b.ctl.wrist_offset - w0, [2.0, 0, 0, 0, 0, 0], atol=1e-9)
+
+
+def test_a_load_cell_probe_is_rotated_by_its_own_mount():
+    """frames.loadcell_zyx_rad (0, pi, 0): at home the cell's z axis points down, so a compression reading
+    (0, 0, -F) is the patient's force +F along the base z axis; the Variense mount would turn it sideways."""
+    from powersteer.core.frames import euler_zyx_to_matrix
+
+    cfg = Config()
+    R_home = rotvec_to_matrix(np.asarray(cfg.robot.home_tcp_pose[3:]))
+    for sensor, key in (("loadcell", "loadcell_zyx_rad"), ("variense", "probe_zyx_rad")):
+        ctl = Controller(cfg, probe_sensor=sensor)
+        np.testing.assert_allclose(ctl.probe_mount.base_R_sensor(R_home),
+                                   euler_zyx_to_matrix(*getattr(cfg.frames, key)), atol=1e-12)
+    b = Bench(cfg)
+    b.ctl = Controller(cfg, probe_sensor="loadcell")
+    b.rebias()
+    ps = ProbeSample(b.t, 10**6, np.array([0.0, 0.0, -8.0]))      # 8 N of compression along the cell's axis
+    b.ctl.ingest_probe(ps, R_home)
+    np.testing.assert_allclose(b.ctl.last_probe_unfiltered_base, [0.0, 0.0, 8.0], atol=1e-12)
+    wrong = Controller(cfg, probe_sensor="variense")
+    wrong.ingest_probe(ps, R_home)
+    assert abs(wrong.last_probe_unfiltered_base[2]) < 1e-9        # the bug this guards: pushed sideways

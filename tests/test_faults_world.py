@@ -196,6 +196,30 @@ def test_frozen_wrist_stream_while_moving_is_stale_after_frozen_samples():
         assert (stale_at == n) if expect else (stale_at is None)
 
 
+def test_frozen_probe_check_is_off_for_a_load_cell_and_on_for_the_variense():
+    """A 10-bit single-axis load cell repeats its count in air while the robot moves: not a frozen stream. The
+    Variense's three float axes repeating are one (PROBE_STALE after safety.frozen_samples readings)."""
+    from powersteer.config import Config
+    from powersteer.core.controller import Controller
+
+    n = CFG.safety.frozen_samples
+    for sensor, expect in (("variense", n), ("loadcell", None)):
+        sup = Controller(Config(), probe_sensor=sensor).safety
+        stale_at = None
+        for k in range(10):
+            t = 0.02 * k
+            w = WrenchSample(t, k, np.array([1.0, 2, 3, 0, 0, 0]) + 0.01 * k)   # a live wrist stream
+            found = sup.check(t, _state(t, 0.1), w, ProbeSample(t, k, np.array([0.0, 0.0, -0.05])))
+            if Reason.PROBE_STALE in found and stale_at is None:
+                stale_at = k
+        assert stale_at == expect, sensor
+    cfg = Config()
+    cfg.safety.frozen_check_loadcell = True
+    assert Controller(cfg, probe_sensor="loadcell").safety._probe_frozen is True
+    with pytest.raises(ValueError, match="probe_sensor 'fse103' must be one of variense, loadcell"):
+        Controller(Config(), probe_sensor="fse103")
+
+
 def test_nan_input_does_not_also_claim_a_stale_robot():
     sup = SafetySupervisor(CFG.safety, CFG.control.period_s)
     found = sup.check(0.0, _state(0.0), WrenchSample(0.0, 0, np.array([math.nan, 0, 0, 0, 0, 0])), None)

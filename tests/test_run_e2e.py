@@ -110,3 +110,28 @@ def test_run_matches_sim(tmp_path, scenario, keys):
         true = sim["true_in_contact_force_median_n"]
         print(f"  true in-contact force (sim truth) {true:.4f}")
         assert run["in_contact_force_median_n"] == pytest.approx(true, rel=0.10)
+
+
+def test_palpation_with_a_healthy_load_cell_probe(tmp_path):
+    """The Arduino load cell as the probe sensor (``--probe loadcell:DEV``): one axis along its own z, mounted as
+    frames.loadcell_zyx_rad, 10-bit counts that repeat in air. The press holds the twin's true contact force
+    within 10 % (the sim's, on the Variense) with no fault: no sensor jump at the touch-down (the cell is rotated
+    by its own mount) and no frozen-stream stale while the robot moves (the check is off for a load cell)."""
+    cfg = make_config("twin.loadcell.mode=healthy")
+    sim = _sim_metrics(cfg, "palpation", 0, tmp_path / "sim")
+    with bench(cfg, "palpation", 0, probe="loadcell") as emu:
+        ep = emu.endpoints()
+        assert ep["probe"].startswith("loadcell:")
+        duration = emu.call("duration")
+        s = session(cfg, emu, tmp_path / "run", seconds=duration, on_armed=lambda: emu.call("start_scenario"))
+        code = s.run()
+    assert code == 0, s.messages
+    assert s.controller.probe_sensor == "loadcell"
+    events = s.summary["metrics"]["safety_events"]
+    assert not set(events) - {"probe_force_limit"}, (events, s.messages)
+    assert not any("probe sensor" in m and "stale" in m for m in s.messages), s.messages
+    log = read_log(tmp_path / "run" / "log.mcap")
+    held = _in_contact_median(log, cfg)
+    true = sim["true_in_contact_force_median_n"]
+    print(f"\nload cell palpation: held {held:.2f} N (twin truth on the sim run {true:.2f} N)")
+    assert held == pytest.approx(true, rel=0.10)

@@ -540,6 +540,11 @@ class SafetyConfig(Section):
         0.01, "the frozen-stream check runs only while the measured TCP speed is above this (a still, noise-free "
         "bench may repeat readings exactly)", ge=0.0,
     )
+    frozen_check_loadcell: bool = F(
+        False, "apply the frozen-stream check to a load-cell probe too: off, because a 10-bit single-axis cell "
+        "(1 count ~ 0.05 N, devices.loadcell_gain_n_per_count) repeats the same count in air and at a steady "
+        "press by nature; its pinned-output check (devices.loadcell_pinned_samples) stands in for it",
+    )
     jump_step_n: float = F(
         3.0, "sensor jump test (bias jump, wrist/probe disagreement): a change of the residual r = wrist force "
         "(zeroed, gravity-compensated) - probe force, base frame, between two wrist samples larger than this is a "

@@ -537,7 +537,8 @@ class RunSession:
 
         # gravity.calibration_file set: the tool's gravity parameters come from that file (as in sim)
         cfg = self.cfg = apply_calibration(cfg)
-        self.controller = Controller(cfg)
+        kind = self.probe_spec.strip().partition(":")[0] if self.probe is not None else "variense"
+        self.controller = Controller(cfg, probe_sensor="loadcell" if kind == "loadcell" else "variense")
         from powersteer.correction.io import attach_probe_correction
 
         try:   # probe_correction.file set: the probe readings are corrected (SPEC §4, as in sim)

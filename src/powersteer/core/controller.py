@@ -42,7 +42,7 @@ from powersteer.core.laws import make_law
 from powersteer.core.safety import SafetySupervisor
 from powersteer.core.types import Command, ProbeSample, Reason, RobotState, WrenchSample
 
-__all__ = ["Controller", "RebiasReport"]
+__all__ = ["Controller", "RebiasReport", "PROBE_SENSORS"]
 
 _ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
@@ -72,15 +72,26 @@ def _mat_vec(R, x: float, y: float, z: float) -> tuple[float, float, float]:  # 
     )
 
 
+#: probe sensors the controller knows, with the ``frames`` mount each is rotated by
+PROBE_SENSORS = {"variense": "probe", "loadcell": "loadcell"}
+
+
 class Controller:
     """bias → frames → gravity → filters → contact compensation → law → fixture → safety."""
 
-    def __init__(self, cfg: Config, gravity_model: gravity_mod.GravityModel | None = None) -> None:
+    def __init__(self, cfg: Config, gravity_model: gravity_mod.GravityModel | None = None,
+                 probe_sensor: str = "variense") -> None:
+        """``probe_sensor``: ``"variense"`` (3 axes, mounted as ``frames.probe_zyx_rad``) or ``"loadcell"`` (one
+        axis along its own z, mounted as ``frames.loadcell_zyx_rad``; no frozen-stream check unless
+        ``safety.frozen_check_loadcell``)."""
+        if probe_sensor not in PROBE_SENSORS:
+            raise ValueError(f"controller: probe_sensor {probe_sensor!r} must be one of {', '.join(PROBE_SENSORS)}")
         self.cfg = cfg
         self.period_s = cfg.control.period_s
         home = cfg.robot.home_tcp_pose
+        self.probe_sensor = probe_sensor
         self.wrist_mount = SensorMount.from_config(cfg.frames, "wrist", home)
-        self.probe_mount = SensorMount.from_config(cfg.frames, "probe", home)
+        self.probe_mount = SensorMount.from_config(cfg.frames, PROBE_SENSORS[probe_sensor], home)
         self.gravity = gravity_model or gravity_mod.from_config(cfg.gravity, self.wrist_mount.base_R_sensor_home)
         f = cfg.filter
         self.force_filter = make_filter(f, "wrist_force", cfg.sensors.wrist_rate_hz)
@@ -88,8 +99,9 @@ class Controller:
         self.probe_filter = make_filter(f, "probe_force", cfg.sensors.probe_rate_hz)
         self.law = make_law(cfg.law)
         self.fixture = make_fixture(cfg.fixture, self.period_s)
+        frozen_check = probe_sensor != "loadcell" or cfg.safety.frozen_check_loadcell
         self.safety = SafetySupervisor(cfg.safety, self.period_s, cfg.fixture.surface_normal_base,
-                                       cfg.fixture.engage_force_n)
+                                       cfg.fixture.engage_force_n, probe_frozen_check=frozen_check)
         self.contact_compensation = cfg.contact.compensation
         self._gate = (cfg.contact.gate_low_n, cfg.contact.gate_high_n)
         self._grip_tcp = tuple(cfg.frames.grip_point_tcp_m)

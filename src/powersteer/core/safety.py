@@ -117,12 +117,14 @@ class SafetySupervisor:
 
     def __init__(
         self, cfg: SafetyConfig, period_s: float, surface_normal_base: Vec | None = None,
-        contact_force_n: float | None = None,
+        contact_force_n: float | None = None, probe_frozen_check: bool = True,
     ) -> None:
         if not (period_s > 0.0 and math.isfinite(period_s)):
             raise ValueError(f"safety: period_s must be the positive control period in s, got {period_s!r}")
         self.cfg = cfg
         self.period_s = float(period_s)
+        # the frozen-stream check on the probe: off for a quantised sensor that repeats readings by nature
+        self._probe_frozen = bool(probe_frozen_check)
         self._fault_set = frozenset(FAULT_REASONS | ({Reason.PROBE_STALE} if cfg.require_probe else set()))
         # in contact = the last usable probe force at or above this (the contact fixture's engage force);
         # losing the probe then is a fault (safety.probe_lost_in_contact_stops)
@@ -361,7 +363,7 @@ class SafetySupervisor:
                 self._p_nan = not (all_finite(f) and math.isfinite(probe_sample.t))
                 self._p_sat = not self._p_nan and max(abs(f[0]), abs(f[1]), abs(f[2])) >= cfg.probe_range_n
                 vals = tuple(f)
-                self._p_same = self._p_same + 1 if (moving and vals == self._p_vals) else 0
+                self._p_same = self._p_same + 1 if (moving and self._probe_frozen and vals == self._p_vals) else 0
                 self._p_vals = vals
                 self._p_obj = probe_sample
             if self._p_nan:
