@@ -73,12 +73,14 @@ def test_first_samples_after_a_reset_are_their_running_mean():
         np.testing.assert_allclose(f._xh, z[: k + 1].mean(axis=0), rtol=0, atol=1e-12)
 
 
-def test_ramp_output_leads_by_the_lead_and_lags_by_the_iir_delay():
+@pytest.mark.parametrize("interpolate", [False, True])
+def test_ramp_output_leads_by_the_lead_and_lags_by_the_iir_delay(interpolate):
     """For a ramp z = s t the EMA settles at s (t − T(1−a)/a) and the rate at s; between samples the output
-    moves along the rate, so value(t) = s (t + lead − T(1−a)/a) at every control instant."""
+    moves along the rate, so value(t) = s (t + lead − T(1−a)/a) at every control instant. With interpolation
+    the line before and after an update coincide in the steady state: the same closed form holds."""
     fc, lead, s = 15.0, 0.025, np.array([2.0, -1.0, 0.5])
     a = alpha(fc)
-    f = fixed(fc, lead=lead)
+    f = make(min_cutoff_hz=fc, max_cutoff_hz=fc, threshold=0.0, lead_s=lead, interpolate=interpolate)
     f.reset(np.zeros(3))
     t = 0.0
     for k in range(1, 400):
@@ -201,23 +203,6 @@ def test_interpolation_is_the_first_order_hold_of_the_corrections():
     # (a 100 Hz step of 0.485 x the noise spread over 5 cycles, plus the rate's share)
     p99_plain, p99_held = np.percentile(steps_plain, 99), np.percentile(steps_held, 99)
     assert p99_held < 0.4 * p99_plain, (p99_held, p99_plain)
-
-
-def test_interpolation_keeps_the_ramp_closed_form():
-    """On a ramp the line before and after an update coincide in the steady state: interpolation changes
-    nothing there (the closed form of the test above holds to 1e-9)."""
-    fc, lead, s = 15.0, 0.025, np.array([2.0, -1.0, 0.5])
-    a = alpha(fc)
-    f = make(min_cutoff_hz=fc, max_cutoff_hz=fc, threshold=0.0, lead_s=lead, interpolate=True)
-    f.reset(np.zeros(3))
-    t = 0.0
-    for k in range(1, 400):
-        for _ in range(5):
-            f.predict(T / 5)
-            t += T / 5
-            if k > 300:
-                np.testing.assert_allclose(f.value, s * (t + lead - T * (1 - a) / a), atol=1e-9)
-        f.update(s * k * T)
 
 
 def test_interpolation_after_a_reset_and_a_refused_sample():

@@ -15,17 +15,9 @@ import numpy as np
 import pytest
 
 from powersteer.record import read_log
-from test_run_helpers import bench, cmd_speed, make_config, session
+from test_run_helpers import bench, cmd_speed, make_config, session, wait_for
 
 pytest.importorskip("rtde_control")
-
-
-def _wait(pred, timeout_s: float, what: str) -> None:
-    t_end = time.monotonic() + timeout_s
-    while not pred():
-        if time.monotonic() > t_end:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.02)
 
 
 def test_wrist_dropout_stops_reconnects_and_waits_for_rearm(tmp_path):
@@ -36,28 +28,28 @@ def test_wrist_dropout_stops_reconnects_and_waits_for_rearm(tmp_path):
         th = threading.Thread(target=s.run, daemon=True)
         th.start()
         try:
-            _wait(s.armed.is_set, 30.0, "the session to arm")
+            wait_for(s.armed.is_set, 30.0, "the session to arm")
             emu.call("start_scenario")
             moving = lambda: s.loop.last_command is not None and any(s.loop.last_command.twist_list())  # noqa: E731
             time.sleep(2.0)
-            _wait(moving, 3.0, "motion")
+            wait_for(moving, 3.0, "motion")
             rearm_ok = []
             for fault, off, on in (("mute", ("wrist.mute", True), ("wrist.mute", False)),
                                    ("kill", ("wrist.stop",), ("wrist.start",))):
                 n_msgs = sum("FAULT wrist" in m for m in s.messages)
                 reconnects = s.wrist.stats.reconnects
                 emu.call(*off)
-                _wait(lambda: sum("FAULT wrist" in m for m in s.messages) > n_msgs, 3.0, f"the {fault} message")  # noqa: B023
+                wait_for(lambda: sum("FAULT wrist" in m for m in s.messages) > n_msgs, 3.0, f"the {fault} message")  # noqa: B023
                 time.sleep(1.5)                      # longer than the reader's silence timeout: it reconnects
                 emu.call(*on)
-                _wait(lambda: s.wrist.stats.reconnects > reconnects and s.wrist.age() < 0.05, 10.0,  # noqa: B023
+                wait_for(lambda: s.wrist.stats.reconnects > reconnects and s.wrist.age() < 0.05, 10.0,  # noqa: B023
                       f"the reader to reconnect after the {fault}")
-                _wait(lambda: any("healthy again" in m for m in s.messages[n_msgs:]), 3.0, "the healthy note")  # noqa: B023
+                wait_for(lambda: any("healthy again" in m for m in s.messages[n_msgs:]), 3.0, "the healthy note")  # noqa: B023
                 time.sleep(0.5)                      # inputs healthy, the hand pulls: still no motion
                 assert not any(s.loop.last_command.twist_list())
                 assert not s.controller.armed
                 rearm_ok.append(s.rearm())
-                _wait(moving, 2.0, f"motion after re-arming ({fault})")
+                wait_for(moving, 2.0, f"motion after re-arming ({fault})")
                 time.sleep(1.0)
         finally:
             s.request_stop()

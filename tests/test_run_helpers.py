@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import io
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -50,3 +52,12 @@ def armed_window(log: dict) -> tuple[float, float]:
 def cmd_speed(log: dict) -> tuple[np.ndarray, np.ndarray]:
     c = log["/control/command"]
     return np.asarray(c.t), np.linalg.norm(np.asarray(c["twist"])[:, :3], axis=1)
+
+
+def wait_for(pred: Callable[[], bool], timeout_s: float, what: str) -> None:
+    """Poll ``pred`` every 20 ms until it is true; fail the test after ``timeout_s`` naming ``what``."""
+    t_end = time.monotonic() + timeout_s
+    while not pred():
+        if time.monotonic() > t_end:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.02)

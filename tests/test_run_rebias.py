@@ -29,18 +29,10 @@ from powersteer.hardware import (
     tilt_from_home,
 )
 from powersteer.record import read_log
-from test_run_helpers import bench, cmd_speed, make_config, session
+from test_run_helpers import bench, cmd_speed, make_config, session, wait_for
 
 #: a bound of this many standard deviations (two-sided, per axis: 6e-5 of false alarms under Gaussian noise)
 K_SIGMA = 4.0
-
-
-def _wait(pred, timeout_s: float, what: str) -> None:
-    t_end = time.monotonic() + timeout_s
-    while not pred():
-        if time.monotonic() > t_end:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.02)
 
 
 def _events(log) -> list[tuple[float, str]]:
@@ -69,14 +61,14 @@ def test_a_wrist_jump_is_cleared_by_an_in_run_rebias_and_a_hand_on_the_tool_refu
         th = threading.Thread(target=s.run, daemon=True)
         th.start()
         try:
-            _wait(s.armed.is_set, 30.0, "the session to arm")
+            wait_for(s.armed.is_set, 30.0, "the session to arm")
             assert s.rebias_message is None
             time.sleep(0.5)
             ctl = s.controller
             w0, p0 = ctl.wrist_offset.copy(), ctl.probe_offset.copy()
             # -- the jump: latched, the command held at zero
             box["fw"].inject(Fault("bias_jump", "wrist"))
-            _wait(lambda: any(m.startswith("FAULT the wrist sensor's reading stepped") for m in s.messages), 3.0,
+            wait_for(lambda: any(m.startswith("FAULT the wrist sensor's reading stepped") for m in s.messages), 3.0,
                   "the jump message")
             assert ctl.safety.jump is Reason.WRIST_JUMP
             time.sleep(0.5)
@@ -96,7 +88,7 @@ def test_a_wrist_jump_is_cleared_by_an_in_run_rebias_and_a_hand_on_the_tool_refu
             time.sleep(1.2)                                     # hands off, re-armed
             # -- a hand circling the tool while armed: the rebias stops the robot, then refuses (not still)
             emu.call("start_scenario")
-            _wait(lambda: any(s.loop.last_command.twist_list()), 5.0, "motion under the hand")
+            wait_for(lambda: any(s.loop.last_command.twist_list()), 5.0, "motion under the hand")
             time.sleep(1.0)
             w1 = ctl.wrist_offset.copy()
             assert not s.rebias()
@@ -196,20 +188,20 @@ def test_a_dropout_during_the_average_cancels_it_and_the_old_offsets_stay(tmp_pa
         th = threading.Thread(target=s.run, daemon=True)
         th.start()
         try:
-            _wait(s.armed.is_set, 30.0, "the session to arm")
+            wait_for(s.armed.is_set, 30.0, "the session to arm")
             time.sleep(0.3)
             ctl = s.controller
             w0, p0 = ctl.wrist_offset.copy(), ctl.probe_offset.copy()
             rb = threading.Thread(target=lambda: result.setdefault("first", s.rebias()), daemon=True)
             rb.start()
-            _wait(lambda: ctl.rebiasing, 5.0, "the average to begin")
+            wait_for(lambda: ctl.rebiasing, 5.0, "the average to begin")
             box["fw"].inject(Fault("dropout", "wrist", duration_s=0.5))
             rb.join(timeout=10.0)
             cancelled = s.rebias_message
             assert not ctl.rebiasing
             np.testing.assert_array_equal(ctl.wrist_offset, w0)
             np.testing.assert_array_equal(ctl.probe_offset, p0)
-            _wait(lambda: Reason.WRIST_STALE not in s.loop.last_command.reasons, 5.0, "the wrist to come back")
+            wait_for(lambda: Reason.WRIST_STALE not in s.loop.last_command.reasons, 5.0, "the wrist to come back")
             result["second"] = s.rebias()
             second = s.rebias_message
         finally:
