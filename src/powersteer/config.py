@@ -757,7 +757,7 @@ class EvaluationConfig(Section):
     figure_wrist_latency_s: float = F(
         0.010, "powersteer figures: the wrist sensor's latency on the twin for the seed's figures: the Robotiq "
         "stream frame is 8.3 ms on the wire (16 bytes at 19200 baud, protocols.md §2.2) plus the URCap relay, "
-        "~10 ms, as the closed-loop tests' wire latency (the twin's default twin.wrist.latency_s is 4 ms)", ge=0.0,
+        "~10 ms, as the closed-loop tests' wire latency (the twin's default twin.wrist.latency_s is 10 ms too)", ge=0.0,
     )
     search_budget: int = F(24, "powersteer tune search: candidate configurations evaluated (assumed; small)",
                            ge=1, le=10_000)
