@@ -762,9 +762,31 @@ class EvaluationConfig(Section):
     search_budget: int = F(24, "powersteer tune search: candidate configurations evaluated (assumed; small)",
                            ge=1, le=10_000)
     search_seed: int = F(0, "powersteer tune search: random draws of the candidates", ge=0)
+    tune_burn_in_samples: int = F(
+        200, "powersteer tune kalman: innovations dropped at the start of each contiguous stretch (the filter's "
+        "start-up transient): the steady-state filter's slowest pole, 0.93 at sigma 0.3 N, q 1e4, 100 Hz, decays "
+        "to 1e-3 in ~90 samples (assumed)", ge=0, le=100_000,
+    )
+    tune_min_innovations: int = F(
+        100, "powersteer tune kalman: fewest innovations in each half of the data (the fit uses both, the held-out "
+        "NIS fits one half and tests the other); more than the whiteness test's lags (assumed)", ge=10,
+        le=1_000_000,
+    )
+    tune_whiteness_lags: int = F(
+        50, "powersteer tune kalman: autocorrelation lags of the innovations' whiteness test (Mehra 1970, "
+        "literature.md §5.2): 0.5 s at 100 Hz (assumed)", ge=1, le=10_000,
+    )
+    tune_max_jitter: float = F(
+        0.25, "powersteer tune kalman, topics without sequence numbers: a step between samples further than this "
+        "fraction of a period from a whole number of periods is irregular; 95 % of the steps must be regular "
+        "(assumed; a step is read as that whole number of periods, so up to 0.5 is unambiguous)", gt=0.0, lt=0.5,
+    )
 
     @model_validator(mode="after")
     def _check(self) -> EvaluationConfig:
+        if self.tune_min_innovations <= self.tune_whiteness_lags + 1:
+            raise ValueError(f"tune_min_innovations ({self.tune_min_innovations}) must exceed tune_whiteness_lags "
+                             f"+ 1 ({self.tune_whiteness_lags + 1}): the whiteness test needs more samples than lags")
         if self.response_f_min_hz >= self.response_f_max_hz:
             raise ValueError(f"response_f_min_hz ({self.response_f_min_hz}) must be below response_f_max_hz "
                              f"({self.response_f_max_hz})")
