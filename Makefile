@@ -4,6 +4,9 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 export MUJOCO_GL ?= egl
+# one BLAS thread per process: the control loop's small matrices gain nothing from more, and on a 2-core
+# machine running two test workers, BLAS threads fighting for the cores made a 0.1 s scipy fit take 1.7 s
+export OPENBLAS_NUM_THREADS ?= 1
 
 .PHONY: setup demo test bench lint clean
 
