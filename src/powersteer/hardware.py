@@ -509,7 +509,8 @@ class RunSession:
             if r.latest() is None:
                 why = r.last_error or f"nothing received from {r.address}"
                 raise RunError(f"{role} sensor {spec}: no sample within {rc.first_sample_timeout_s:.1f} s "
-                               f"(run.first_sample_timeout_s): {why}. Is it powered, connected and streaming?")
+                               f"(run.first_sample_timeout_s): {_sentence(why)} Is it powered, connected and "
+                               "streaming?")
             firsts.append(r.latest().t)
         t_rate = max(firsts) + cfg.devices.reader_rate_window_s
         while time.monotonic() < t_rate:
@@ -1047,6 +1048,12 @@ def _dashboard_modes(host: str, cfg: Config) -> tuple[str, str] | None:
             return robot, safety
     except (OSError, ValueError):
         return None
+
+
+def _sentence(text: str) -> str:
+    """``text`` ending in a full stop (unless it ends with one, a question or an exclamation mark already)."""
+    t = text.rstrip()
+    return t if t.endswith((".", "?", "!")) else t + "."
 
 
 def _ms(x: float) -> str:

@@ -18,12 +18,17 @@ What the thread survives (it only ends when :meth:`SensorReader.stop` is called)
   ``reader_backoff_max_s``);
 * an unexpected exception anywhere in the loop is reported the same way.
 
+Each problem is logged as a warning (logger ``powersteer.devices``) once per episode: a reconnect loop that
+meets the same problem again does not repeat it (``last_error`` and ``stats.errors`` still follow every
+occurrence); once the link delivers samples again, the next problem is a new episode and logged again.
+
 :func:`open_wrist` and :func:`open_probe` turn a command-line spec (``robotiq-tcp:HOST[:PORT]``,
 ``robotiq-serial:DEV``, ``variense:DEV``, ``loadcell:DEV``, ``none``) into an (unstarted) reader.
 """
 
 from __future__ import annotations
 
+import errno
 import logging
 import queue
 import threading
@@ -128,6 +133,7 @@ class SensorReader(Generic[S]):
         self._thread: threading.Thread | None = None
         self._connected = False
         self._last_error: str | None = None
+        self._warned: set[str] = set()  # the problems logged in this episode (cleared by the next sample)
         self._errors = 0
         self._connects = 0
         self._poll_seq = 0
@@ -309,7 +315,9 @@ class SensorReader(Generic[S]):
     def _report(self, text: str) -> None:
         self._last_error = text
         self._errors += 1
-        log.warning("%s", text)
+        if text not in self._warned:  # once per episode (see the module docstring)
+            self._warned.add(text)
+            log.warning("%s", text)
 
     # ------------------------------------------------------------------ the thread
     def _run(self) -> None:
@@ -423,6 +431,8 @@ class SensorReader(Generic[S]):
                     )
             table.write(sample, now)
             self._samples += 1
+            if self._warned:
+                self._warned.clear()  # healthy again: a later problem is a new episode
             with self._arr_lock:
                 self._arrivals.append(now)
 
@@ -463,6 +473,15 @@ class SerialReader(SensorReader[S]):
     def _open(self) -> bytes | None:
         self._open_port()
         return None
+
+    def _open_error(self, exc: BaseException) -> str:
+        # pyserial's SerialException is an OSError carrying the errno of the failed open()
+        if not isinstance(exc, DeviceError) and getattr(exc, "errno", None) == errno.EACCES:
+            return (f"{self.kind}: cannot open {self.address} ({exc}): permission denied. Serial devices belong to "
+                    "the 'dialout' group: add your user to it (as root: usermod -aG dialout <user>, then log out "
+                    "and back in), or give the device a udev rule that grants access (e.g. GROUP=\"dialout\", "
+                    "MODE=\"0660\")")
+        return super()._open_error(exc)
 
     def _read(self) -> bytes:
         ser = self._ser

@@ -1,0 +1,95 @@
+"""What ``powersteer run`` tells the operator and records, without a robot or sensors (no real time).
+
+* the reader's messages: a denied serial open names the dialout group and udev, a repeated problem is logged
+  once per episode, the "no sample" start-up message has one full stop.
+"""
+
+from __future__ import annotations
+
+import errno
+import io
+import logging
+import time
+
+import pytest
+
+from powersteer.config import Config, load_config
+from powersteer.devices.reader import SerialReader
+from powersteer.hardware import EXIT_STARTUP, RunSession, _sentence
+
+
+def _session(cfg: Config | None = None, **kw) -> RunSession:
+    kw.setdefault("probe", "variense:/dev/powersteer-test-probe")
+    kw.setdefault("stream", io.StringIO())
+    kw.setdefault("status_tty", False)
+    kw.setdefault("plots", False)
+    return RunSession(cfg or Config(), "127.0.0.1", **kw)
+
+
+# ---------------------------------------------------------------------------------------- reader messages
+class _DeniedReader(SerialReader):
+    kind = "testdev"
+    hint = "is the sensor plugged in?"
+
+    def _make_decoder(self):  # noqa: ANN202
+        from powersteer.protocols.loadcell import LoadcellDecoder
+
+        return LoadcellDecoder()
+
+    def _open_port(self) -> None:
+        raise PermissionError(errno.EACCES, "Permission denied", self.device)
+
+    def _sample(self, t, seq, frame):  # noqa: ANN001, ANN202
+        return None
+
+
+def test_a_denied_serial_open_names_the_dialout_group_and_is_logged_once(caplog):
+    from powersteer.config import DevicesConfig
+
+    dev = DevicesConfig(reader_backoff_initial_s=0.005, reader_backoff_max_s=0.01)
+    r = _DeniedReader("/dev/powersteer-test-tty", 9600, dev)
+    with caplog.at_level(logging.WARNING, logger="powersteer.devices"):
+        r.start()
+        t_end = time.monotonic() + 5.0
+        while r.stats.errors < 5 and time.monotonic() < t_end:
+            time.sleep(0.005)
+        r.stop()
+    msg = r.last_error
+    assert msg.startswith("testdev: cannot open /dev/powersteer-test-tty ([Errno 13] Permission denied: "
+                          "'/dev/powersteer-test-tty'): permission denied. Serial devices belong to the 'dialout' "
+                          "group: add your user to it (as root: usermod -aG dialout <user>")
+    assert "udev rule" in msg and "plugged in" not in msg
+    assert r.stats.errors >= 5                        # every attempt is counted ...
+    logged = [rec.getMessage() for rec in caplog.records if rec.name == "powersteer.devices"]
+    assert logged == [msg]                            # ... and said once
+
+
+def test_other_open_errors_keep_the_devices_hint():
+    r = _DeniedReader("/dev/powersteer-test-tty", 9600)
+    text = r._open_error(FileNotFoundError(errno.ENOENT, "No such file or directory"))
+    assert text.endswith("; is the sensor plugged in?") and "dialout" not in text
+
+
+def test_the_no_sample_start_up_message_has_one_full_stop(tmp_path):
+    import socket
+
+    with socket.socket() as sock:          # a port nobody listens on: the reader's connection is refused
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    cfg = load_config(None, ["run.first_sample_timeout_s=0.3"])
+    s = _session(cfg, wrist=f"robotiq-tcp:127.0.0.1:{port}", probe="none", out_dir=tmp_path / "run", dry_run=True)
+    assert s.run() == EXIT_STARTUP
+    assert s.exit_reason.startswith(f"wrist sensor robotiq-tcp:127.0.0.1:{port}: no sample within 0.3 s "
+                                    f"(run.first_sample_timeout_s): robotiq-tcp: cannot open 127.0.0.1:{port} (")
+    assert s.exit_reason.endswith("with the sensor connected? Is it powered, connected and streaming?")
+    assert "?." not in s.exit_reason
+
+
+@pytest.mark.parametrize(("why", "joined"), [
+    ("robotiq-tcp: cannot open h:1 (refused); is the robot reachable?", "is the robot reachable? Is it"),
+    ("nothing received from /dev/ttyACM0", "from /dev/ttyACM0. Is it"),
+    ("lost the link (x); reconnecting.", "reconnecting. Is it"),
+])
+def test_the_no_sample_message_has_one_full_stop(why, joined):
+    assert (_sentence(why) + " Is it").endswith(joined)
+    assert "?." not in _sentence(why) and ".." not in _sentence(why)
