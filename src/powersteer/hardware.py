@@ -739,9 +739,7 @@ class RunSession:
             raise RunError(f"ur: the robot at {self.host} stopped ({st.status}); the run ends. Clear the stop on "
                            "the teach pendant and run again", EXIT_FAULT)
         faults = frozenset(r for r in cmd.reasons if r in FAULT_REASONS or r is Reason.PROBE_STALE)
-        for r in faults - self._active:
-            self._fault_message(r, t)
-        self._active = faults
+        self._announce_faults(faults, t)
         while self._notes:
             self.say(self._notes.popleft())
         if self.t_armed is not None:
@@ -878,6 +876,16 @@ class RunSession:
             self._rebias_gen += 1
             self._rebias_done.notify_all()
 
+    def _announce_faults(self, faults: frozenset[Reason], t: float) -> None:
+        """The operator's message for each fault (and the stale probe) new in this cycle; ``faults`` become the
+        active ones (the status line's). A probe lost in contact is said once, as the fault it is: its stale
+        probe's warning ('contact compensation ... off') is not said with it."""
+        for r in sorted(faults - self._active, key=lambda r: r.value):
+            if r is Reason.PROBE_STALE and Reason.PROBE_LOST_IN_CONTACT in faults:
+                continue
+            self._fault_message(r, t)
+        self._active = faults
+
     def _fault_message(self, r: Reason, t: float) -> None:
         cfg = self.cfg
         if self.t_armed is None and ((r is Reason.WRIST_STALE and self.loop.wrist is None)
@@ -899,6 +907,22 @@ class RunSession:
                      f"{cfg.safety.probe_stale_s * 1e3:g} ms): "
                      + ("the robot stops" if cfg.safety.require_probe
                         else "contact compensation and the contact fixture are off until it is back"))
+        elif r is Reason.PROBE_LOST_IN_CONTACT:
+            p = self.loop.probe
+            age = (t - p.t) if p is not None else math.inf
+            how = (f"no sample for {age * 1e3:.0f} ms" if age > cfg.safety.probe_stale_s else
+                   f"its readings froze ({cfg.safety.frozen_samples} identical readings while the robot moved, "
+                   "safety.frozen_samples)")
+            why = self.probe.last_error if self.probe is not None else None
+            self.say(f"FAULT probe sensor {self.probe_spec}: {how} (safety.probe_stale_s = "
+                     f"{cfg.safety.probe_stale_s * 1e3:g} ms) while the probe touched the patient (its last reading "
+                     f"was at or above the contact force, fixture.engage_force_n = {cfg.fixture.engage_force_n:g} N). "
+                     "Without it the contact compensation, the contact fixture and the probe-force limit are blind, "
+                     "so the robot stopped (safety.probe_lost_in_contact_stops). "
+                     + (f"Last problem: {_sentence(why)} " if why else "")
+                     + "Check the probe sensor's cable; the reader reconnects by itself. Once the probe streams "
+                     "again, re-arm" + (" (press Enter)" if self.operator_input else "")
+                     + " and guide the probe off or along the patient as before")
         elif r is Reason.ROBOT_STALE:
             self.say(f"FAULT robot state from {self.host} is older than {cfg.safety.robot_stale_s * 1e3:g} ms "
                      "(safety.robot_stale_s): stopping; re-arm once the robot streams again")
