@@ -1,6 +1,7 @@
 """What ``powersteer run`` tells the operator and records, without a robot or sensors (no real time).
 
 * a probe lost while it touched the patient: one FAULT message saying what happened and what to do;
+* the loop's fault counter starts with each sensor's first sample (the start-up cycles before it are no fault);
 * the reader's messages: a denied serial open names the dialout group and udev, a repeated problem is logged
   once per episode, the "no sample" start-up message has one full stop.
 """
@@ -17,9 +18,11 @@ import numpy as np
 import pytest
 
 from powersteer.config import Config, load_config
-from powersteer.core.types import ProbeSample, Reason
+from powersteer.core.controller import Controller
+from powersteer.core.types import ProbeSample, Reason, RobotState, WrenchSample
 from powersteer.devices.reader import SerialReader
 from powersteer.hardware import EXIT_STARTUP, RunSession, _sentence
+from powersteer.loop import ControlLoop
 
 
 def _session(cfg: Config | None = None, **kw) -> RunSession:
@@ -67,6 +70,76 @@ def test_a_stale_probe_out_of_contact_is_still_the_warning():
     s._announce_faults(frozenset({Reason.PROBE_STALE}), 1.1)
     assert s.messages == ["warning probe sensor variense:/dev/powersteer-test-probe: stale (safety.probe_stale_s = "
                           "46 ms): contact compensation and the contact fixture are off until it is back"]
+
+
+# ---------------------------------------------------------------------------------------- the loop's fault counter
+class _World:
+    """Robot state every cycle; wrist samples every 10 ms and probe samples every 20 ms of loop time from
+    ``t_first`` on, except while ``muted`` (a wrist dropout)."""
+
+    def __init__(self, cfg: Config, t_first: float) -> None:
+        self.pose = np.asarray(cfg.robot.home_tcp_pose, dtype=float)
+        self.t = 0.0
+        self.t_first = t_first
+        self.next_w = self.next_p = t_first
+        self.seq = 0
+        self.muted = False
+        self.rng = np.random.default_rng(0)
+        self.noise = np.array([0.05, 0.05, 0.05, 0.005, 0.005, 0.005])   # N, N·m: still, hands off
+
+    def robot_state(self) -> RobotState:
+        return RobotState(t=self.t, tcp_pose=self.pose.copy(), tcp_twist=np.zeros(6))
+
+    def poll_wrist(self) -> list:
+        out = []
+        while self.t >= self.next_w:
+            if not self.muted:
+                self.seq += 1
+                w = self.noise * self.rng.standard_normal(6)
+                out.append(WrenchSample(t=self.next_w, seq=self.seq, wrench_sensor=w))
+            self.next_w += 0.01
+        return out
+
+    def poll_probe(self) -> list:
+        out = []
+        while self.t >= self.next_p:
+            self.seq += 1
+            out.append(ProbeSample(t=self.next_p, seq=self.seq, force_sensor=0.01 * self.rng.standard_normal(3)))
+            self.next_p += 0.02
+        return out
+
+    def speedl(self, twist, accel) -> None:  # noqa: ANN001
+        pass
+
+    def speed_stop(self, decel) -> None:  # noqa: ANN001
+        pass
+
+
+def test_the_fault_counter_starts_with_the_first_samples():
+    cfg = load_config(None, ["bias.samples=20"])
+    ctl = Controller(cfg)
+    world = _World(cfg, t_first=0.030)   # 15 cycles at 500 Hz before the first samples
+    loop = ControlLoop(cfg, ctl, world)
+    period = cfg.control.period_s
+    reasons_seen: set[Reason] = set()
+
+    def run_until(t_stop: float) -> None:
+        while world.t < t_stop:
+            world.t += period
+            reasons_seen.update(loop.step(world.t).reasons)
+
+    ctl.start_rebias()                   # the start-up: the rebias runs from the first cycle on
+    run_until(0.028)
+    assert {Reason.WRIST_STALE, Reason.PROBE_STALE} <= reasons_seen   # stale before the first samples ...
+    run_until(1.0)
+    assert not ctl.rebiasing and ctl.last_rebias.applied and ctl.arm()
+    assert loop.stats.faults == {}       # ... and not counted
+    # a real dropout after that: 60 ms without a wrist sample (safety.wrist_stale_s = 25 ms) counts once
+    world.muted = True
+    run_until(1.06)
+    world.muted = False
+    run_until(1.2)
+    assert loop.stats.faults == {"wrist_stale": 1}
 
 
 # ---------------------------------------------------------------------------------------- reader messages

@@ -738,7 +738,8 @@ class RunSession:
         if st is not None and not st.running:
             raise RunError(f"ur: the robot at {self.host} stopped ({st.status}); the run ends. Clear the stop on "
                            "the teach pendant and run again", EXIT_FAULT)
-        faults = frozenset(r for r in cmd.reasons if r in FAULT_REASONS or r is Reason.PROBE_STALE)
+        faults = frozenset(r for r in cmd.reasons if (r in FAULT_REASONS or r is Reason.PROBE_STALE)
+                           and not self._no_sample_yet(r))
         self._announce_faults(faults, t)
         while self._notes:
             self.say(self._notes.popleft())
@@ -886,11 +887,15 @@ class RunSession:
             self._fault_message(r, t)
         self._active = faults
 
+    def _no_sample_yet(self, r: Reason) -> bool:
+        """A stale sensor that has not sent the loop its first sample: the first cycles of the start-up rebias
+        (the start-up checks cover a sensor that sends nothing), or a probe that is not there (``--probe none``).
+        Not a fault: no message, not on the status line."""
+        return ((r is Reason.WRIST_STALE and self.loop.wrist is None)
+                or (r is Reason.PROBE_STALE and self.loop.probe is None))
+
     def _fault_message(self, r: Reason, t: float) -> None:
         cfg = self.cfg
-        if self.t_armed is None and ((r is Reason.WRIST_STALE and self.loop.wrist is None)
-                                     or (r is Reason.PROBE_STALE and self.loop.probe is None)):
-            return  # the first cycles of the rebias, before a sample reached the loop (checked at start-up)
         if r is Reason.WRIST_STALE:
             w = self.loop.wrist
             age = (t - w.t) if w is not None else math.inf

@@ -11,6 +11,11 @@ one it is talking to. Each :meth:`ControlLoop.step`:
 4. **record**: raw samples, robot state, the command with its reasons, the compensated but unfiltered
    hand wrench, events, and (twin only) the ground truth.
 
+Fault onsets (:attr:`LoopStats.faults`, and a ``fault: <reason>`` event each) are counted from the first sample
+of each sensor on: a sensor reads as stale in the first cycles, before its first sample reached the loop
+(``WRIST_STALE`` while no wrist sample came, ``PROBE_STALE`` while no probe sample came), and that is no fault
+(a sensor that sends nothing is the start-up checks' business).
+
 The loop owns no clock: the caller passes ``t`` (simulation time for the twin, ``time.monotonic()``
 for hardware), so the same code runs faster than real time in simulation.
 """
@@ -146,6 +151,8 @@ class ControlLoop:
             faults = frozenset(r for r in reasons if r in _EVENT_REASONS)
             new = faults - self._active_faults
             for r in sorted(new, key=reasons.index):  # in the controller's order (sets iterate by hash)
+                if (r is Reason.WRIST_STALE and self.wrist is None) or (r is Reason.PROBE_STALE and self.probe is None):
+                    continue  # no sample yet (see the module docstring)
                 self.stats.faults[r.value] = self.stats.faults.get(r.value, 0) + 1
                 self.event(t, f"fault: {r.value}")
             self._active_faults = faults
