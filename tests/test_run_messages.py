@@ -2,6 +2,7 @@
 
 * a probe lost while it touched the patient: one FAULT message saying what happened and what to do;
 * the loop's fault counter starts with each sensor's first sample (the start-up cycles before it are no fault);
+* the calibration and probe-correction files are checked before any device is opened (usage error, exit 2);
 * the reader's messages: a denied serial open names the dialout group and udev, a repeated problem is logged
   once per episode, the "no sample" start-up message has one full stop.
 """
@@ -21,7 +22,7 @@ from powersteer.config import Config, load_config
 from powersteer.core.controller import Controller
 from powersteer.core.types import ProbeSample, Reason, RobotState, WrenchSample
 from powersteer.devices.reader import SerialReader
-from powersteer.hardware import EXIT_STARTUP, RunSession, _sentence
+from powersteer.hardware import EXIT_STARTUP, EXIT_USAGE, RunSession, _sentence
 from powersteer.loop import ControlLoop
 
 
@@ -140,6 +141,43 @@ def test_the_fault_counter_starts_with_the_first_samples():
     world.muted = False
     run_until(1.2)
     assert loop.stats.faults == {"wrist_stale": 1}
+
+
+# ---------------------------------------------------------------------------------------- files before devices
+def test_a_missing_calibration_file_is_refused_before_any_device(tmp_path):
+    cfg = load_config(None, [f"gravity.calibration_file={tmp_path / 'nope.toml'}"])
+    # devices that do not exist: a check of the devices first would refuse with exit 1 ("no device at ...")
+    s = _session(cfg, wrist="robotiq-serial:/dev/powersteer-test-wrist", out_dir=tmp_path / "run", dry_run=True)
+    t0 = time.monotonic()
+    assert s.run() == EXIT_USAGE
+    assert time.monotonic() - t0 < 1.0
+    assert s.exit_reason.startswith(f"gravity.calibration_file = '{tmp_path / 'nope.toml'}': no such file")
+    assert s.messages == [s.exit_reason] and s.wrist is None and s.probe is None
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_missing_probe_correction_file_is_refused_before_any_device(tmp_path):
+    cfg = load_config(None, [f"probe_correction.file={tmp_path / 'nope.npz'}"])
+    s = _session(cfg, wrist="robotiq-serial:/dev/powersteer-test-wrist", out_dir=tmp_path / "run", dry_run=True)
+    assert s.run() == EXIT_USAGE
+    assert s.exit_reason.startswith(f"probe_correction.file = '{tmp_path / 'nope.npz'}': no such file")
+    assert s.wrist is None and s.probe is None
+
+
+def test_a_calibration_file_is_applied_and_said_before_the_devices(tmp_path):
+    path = tmp_path / "calibration.toml"
+    from powersteer.calibrate import FILE_FORMAT
+
+    path.write_text(f'[meta]\nformat = {FILE_FORMAT!r}\n\n[gravity]\nmodel = "ten_param"\nmass_kg = 0.512\n'
+                    "com_m = [-0.0125, -0.0003, -0.0704]\nforce_bias_n = [0.0, 0.0, 0.0]\n"
+                    "torque_bias_nm = [0.0, 0.0, 0.0]\nzeroed_at_home = true\n", encoding="utf-8")
+    cfg = load_config(None, [f"gravity.calibration_file={path}"])
+    s = _session(cfg, wrist="robotiq-serial:/dev/powersteer-test-wrist", out_dir=tmp_path / "run", dry_run=True)
+    assert s.run() == EXIT_STARTUP              # then the (missing) devices are refused
+    assert s.messages[0] == (f"gravity calibration loaded from {path} (gravity.calibration_file): model ten_param, "
+                             "tool mass 0.512 kg, centre of mass (-12.5, -0.3, -70.4) mm in the sensor frame")
+    assert "no device at /dev/powersteer-test-wrist" in s.exit_reason
+    assert s.cfg.gravity.mass_kg == 0.512 and s.controller.cfg.gravity.mass_kg == 0.512
 
 
 # ---------------------------------------------------------------------------------------- reader messages

@@ -4,10 +4,11 @@
 and its sensor readers (:mod:`powersteer.devices.reader`); :class:`RunSession` is one run, the seed's start-up
 and then the same loop as :func:`powersteer.sim.run_sim`, on the wall clock:
 
-1. open and check every device, each failure a :class:`RunError` whose message names the device, the address
-   and the fix: the sensors (first sample within ``run.first_sample_timeout_s``, measured rate within
-   ``run.rate_tolerance`` of ``sensors.*_rate_hz``), then the robot (ur_rtde connect, robot mode RUNNING and
-   safety mode NORMAL);
+1. check the files the configuration names (``gravity.calibration_file``, ``probe_correction.file``) before
+   any device is opened, then open and check every device, each failure a :class:`RunError` whose message
+   names the device, the address and the fix: the sensors (first sample within ``run.first_sample_timeout_s``,
+   measured rate within ``run.rate_tolerance`` of ``sensors.*_rate_hz``), then the robot (ur_rtde connect,
+   robot mode RUNNING and safety mode NORMAL);
 2. move to ``robot.home_tcp_pose`` (probe pointing down), only once the operator confirmed (``confirm``) —
    not at all in a dry run;
 3. rebias there, hands off: the Robotiq's own zero first (``run.robotiq_zero``, SPEC §3.1), then the
@@ -61,7 +62,7 @@ from typing import Any, NamedTuple, TextIO
 
 import numpy as np
 
-from powersteer.config import Config, dump_toml
+from powersteer.config import Config, ConfigError, dump_toml
 from powersteer.core.controller import Controller
 from powersteer.core.frames import rotvec_to_matrix
 from powersteer.core.types import FAULT_REASONS, Reason
@@ -474,6 +475,33 @@ class RunSession:
         if self._stop.is_set():
             raise RunError("stopped during start-up; nothing was armed", EXIT_INTERRUPTED)
 
+    def _load_files(self) -> Config:
+        """Apply ``gravity.calibration_file`` (the tool's gravity parameters come from it, as in sim) and build
+        the controller with ``probe_correction.file`` (SPEC §4); a missing or bad file is a usage error. Says
+        which calibration was loaded. Returns the effective configuration (also :attr:`cfg`)."""
+        from powersteer.calibrate import apply_calibration
+        from powersteer.correction.io import attach_probe_correction
+
+        try:
+            cfg = self.cfg = apply_calibration(self.cfg)
+        except ConfigError as exc:
+            raise RunError(str(exc), EXIT_USAGE) from None
+        g = cfg.gravity
+        if g.calibration_file and g.model != "none":
+            c = ", ".join(f"{1e3 * float(x):.1f}" for x in g.com_m)
+            self.say(f"gravity calibration loaded from {g.calibration_file} (gravity.calibration_file): model "
+                     f"{g.model}, tool mass {g.mass_kg:.3f} kg, centre of mass ({c}) mm in the sensor frame")
+        spec = self.probe_spec.strip()
+        kind = spec.partition(":")[0] if spec != "none" else "variense"
+        self.controller = Controller(cfg, probe_sensor="loadcell" if kind == "loadcell" else "variense")
+        try:
+            attach_probe_correction(self.controller, cfg)
+        except ValueError as exc:
+            raise RunError(str(exc), EXIT_USAGE) from None
+        if cfg.probe_correction.file:
+            self.say(f"probe correction loaded from {cfg.probe_correction.file} (probe_correction.file)")
+        return cfg
+
     def _startup(self) -> None:
         cfg = self.cfg
         from powersteer.devices.reader import open_probe, open_wrist
@@ -481,6 +509,8 @@ class RunSession:
         if not self.dry_run and not self.yes and self.confirm is None:
             raise RunError("refusing to move the robot to the home pose without confirmation: there is no terminal "
                            "to ask on. Pass --yes to confirm the move, or --dry-run to run without motion")
+        # -- the files the configuration names, before any device is opened: a missing or bad one is said at once
+        cfg = self._load_files()
         try:
             self.wrist = open_wrist(self.wrist_spec, cfg)
             self.probe = open_probe(self.probe_spec, cfg)
@@ -530,22 +560,11 @@ class RunSession:
         from powersteer.record import Recorder
 
         self.out.mkdir(parents=True, exist_ok=True)
+        # the effective configuration: after the calibration file's gravity parameters were applied
         self.recorder = Recorder(self.out / "log.mcap", metadata={
             "scenario": self.label, "world": "hardware", "robot": self.host, "wrist": self.wrist_spec,
             "probe": self.probe_spec, "dry_run": self.dry_run, "config_toml": dump_toml(cfg),
         }, config=cfg.record)
-        from powersteer.calibrate import apply_calibration
-
-        # gravity.calibration_file set: the tool's gravity parameters come from that file (as in sim)
-        cfg = self.cfg = apply_calibration(cfg)
-        kind = self.probe_spec.strip().partition(":")[0] if self.probe is not None else "variense"
-        self.controller = Controller(cfg, probe_sensor="loadcell" if kind == "loadcell" else "variense")
-        from powersteer.correction.io import attach_probe_correction
-
-        try:   # probe_correction.file set: the probe readings are corrected (SPEC §4, as in sim)
-            attach_probe_correction(self.controller, cfg)
-        except ValueError as exc:
-            raise RunError(str(exc), EXIT_USAGE) from None
         # -- the robot. From its connection on, its RTDE watchdog runs (devices.ur_watchdog_min_hz: 0.1 s without a
         # command or kick stops the control script): the set-up's objects go out of the garbage collector's walks
         # (in a long-lived process a full collection outlasted the watchdog); released when the run ends
