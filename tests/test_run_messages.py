@@ -2,6 +2,8 @@
 
 * a probe lost while it touched the patient: one FAULT message saying what happened and what to do;
 * the loop's fault counter starts with each sensor's first sample (the start-up cycles before it are no fault);
+* the summary's sensor rates: the armed window's samples over its duration (the readers' own rate is 0 once
+  they are stopped, when the summary is written);
 * the calibration and probe-correction files are checked before any device is opened (usage error, exit 2);
 * the reader's messages: a denied serial open names the dialout group and udev, a repeated problem is logged
   once per episode, the "no sample" start-up message has one full stop.
@@ -22,7 +24,7 @@ from powersteer.config import Config, load_config
 from powersteer.core.controller import Controller
 from powersteer.core.types import ProbeSample, Reason, RobotState, WrenchSample
 from powersteer.devices.reader import SerialReader
-from powersteer.hardware import EXIT_STARTUP, EXIT_USAGE, RunSession, _sentence
+from powersteer.hardware import EXIT_STARTUP, EXIT_USAGE, RunSession, _reader_stats, _sentence
 from powersteer.loop import ControlLoop
 
 
@@ -141,6 +143,25 @@ def test_the_fault_counter_starts_with_the_first_samples():
     world.muted = False
     run_until(1.2)
     assert loop.stats.faults == {"wrist_stale": 1}
+
+
+# ---------------------------------------------------------------------------------------- summary rates
+def test_the_summary_rate_is_the_armed_windows():
+    s = _session()
+    s.t_armed, s.t_end = 100.0, 105.0
+    s._samples_armed = {"wrist": 1000, "probe": 400}
+    s._samples_end = {"wrist": 1500, "probe": 650}
+    s._rate_at_stop = {"wrist": 99.0, "probe": 51.0}
+    stopped = SimpleNamespace(address="dev", last_error=None, stats=SimpleNamespace(
+        samples=1500, frames_bad=0, reconnects=0, errors=0, rate_hz=0.0))   # a stopped reader reads 0 Hz
+    wrist = _reader_stats(stopped, *s._reader_rate("wrist"))
+    probe = _reader_stats(stopped, *s._reader_rate("probe"))
+    assert wrist["rate_hz"] == 100.0 and wrist["rate_over"] == "armed window"
+    assert probe["rate_hz"] == 50.0
+    # never armed: the rate each reader measured just before it was stopped
+    s.t_armed = None
+    wrist = _reader_stats(stopped, *s._reader_rate("wrist"))
+    assert wrist["rate_hz"] == 99.0 and wrist["rate_over"] == "the last 1 s before the stop"
 
 
 # ---------------------------------------------------------------------------------------- files before devices

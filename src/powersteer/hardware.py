@@ -357,6 +357,10 @@ class RunSession:
         self.recorder: Any = None
         self.t_armed: float | None = None
         self.t_end: float | None = None
+        #: each reader's sample count when the run armed and when the loop ended (the armed window's rate)
+        self._samples_armed: dict[str, int] = {}
+        self._samples_end: dict[str, int] = {}
+        self._rate_at_stop: dict[str, float] = {}  # each reader's last-window rate, just before it was stopped
         self._stop = threading.Event()
         self._rearm_req = threading.Event()
         self._rearm_done = threading.Condition()
@@ -631,6 +635,7 @@ class RunSession:
             raise RunError("the controller refused to arm (a fault is latched: "
                            f"{_fmt_faults(self._active)}); check the devices and run again")
         self.t_armed = time.monotonic()
+        self._samples_armed = self._sample_counts()
         self.loop.event(self.t_armed, "armed")
         self.armed.set()
         self.say("armed: hand guiding on. " + (f"Keys: {OPERATOR_KEYS}" if self.operator_input else "Ctrl-C stops"))
@@ -702,6 +707,10 @@ class RunSession:
                 break
             self._tick()
         self.t_end = time.monotonic()
+        self._samples_end = self._sample_counts()
+
+    def _sample_counts(self) -> dict[str, int]:
+        return {role: r.stats.samples for role, r in (("wrist", self.wrist), ("probe", self.probe)) if r is not None}
 
     def _stdin_reader(self) -> None:
         while not self._stop.is_set():
@@ -1006,8 +1015,9 @@ class RunSession:
                     self.loop.event(time.monotonic(), f"stop: {self.exit_reason or 'requested'}")
             finally:
                 self.recorder.close()
-        for r in (self.wrist, self.probe):
+        for role, r in (("wrist", self.wrist), ("probe", self.probe)):
             if r is not None:
+                self._rate_at_stop[role] = r.rate_hz()
                 r.stop()
         if self.robot is not None:
             self.robot.close()
@@ -1053,8 +1063,8 @@ class RunSession:
             "loop": ({"cycles": loop.stats.cycles, "wrist_samples": loop.stats.wrist_samples,
                       "probe_samples": loop.stats.probe_samples, "stops_sent": loop.stats.stops_sent,
                       "faults": dict(loop.stats.faults), **self.timing.summary()} if loop is not None else None),
-            "sensors": {role: _reader_stats(r) for role, r in (("wrist", self.wrist), ("probe", self.probe))
-                        if r is not None},
+            "sensors": {role: _reader_stats(r, *self._reader_rate(role))
+                        for role, r in (("wrist", self.wrist), ("probe", self.probe)) if r is not None},
             "messages": list(self.messages),
             "out_dir": str(self.out),
         }
@@ -1071,11 +1081,23 @@ class RunSession:
         self.summary = summary
         (self.out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
 
+    def _reader_rate(self, role: str) -> tuple[float | None, str]:
+        """The sensor's rate for the summary and what it was measured over: the samples of the armed window over
+        its duration, or (never armed) the reader's rate over its last ``devices.reader_rate_window_s`` before it
+        was stopped."""
+        if self.t_armed is not None and self.t_end is not None and self.t_end > self.t_armed \
+                and role in self._samples_armed and role in self._samples_end:
+            n = self._samples_end[role] - self._samples_armed[role]
+            return n / (self.t_end - self.t_armed), "armed window"
+        rate = self._rate_at_stop.get(role)
+        return rate, f"the last {self.cfg.devices.reader_rate_window_s:g} s before the stop"
 
-def _reader_stats(r: Any) -> dict[str, Any]:
+
+def _reader_stats(r: Any, rate_hz: float | None, rate_over: str) -> dict[str, Any]:
     s = r.stats
     return {"address": r.address, "samples": s.samples, "frames_bad": s.frames_bad, "reconnects": s.reconnects,
-            "errors": s.errors, "rate_hz": s.rate_hz, "last_error": r.last_error}
+            "errors": s.errors, "rate_hz": None if rate_hz is None else round(rate_hz, 3), "rate_over": rate_over,
+            "last_error": r.last_error}
 
 
 def _dashboard_modes(host: str, cfg: Config) -> tuple[str, str] | None:
