@@ -67,6 +67,7 @@ from powersteer.core.controller import Controller
 from powersteer.core.frames import rotvec_to_matrix
 from powersteer.core.types import FAULT_REASONS, Reason
 from powersteer.devices.errors import DeviceError
+from powersteer.devices.ur import RobotConnectionLost
 from powersteer.loop import CollectorFreeze, ControlLoop
 
 __all__ = ["HardwareWorld", "RunSession", "RunError", "EXIT_OK", "EXIT_STARTUP", "EXIT_USAGE", "EXIT_FAULT",
@@ -702,12 +703,14 @@ class RunSession:
         t_end = math.inf if self.seconds is None else self.t_armed + self.seconds
         if self.operator_input:
             threading.Thread(target=self._stdin_reader, name="operator-input", daemon=True).start()
-        while not self._stop.is_set():
-            if time.monotonic() >= t_end:
-                break
-            self._tick()
-        self.t_end = time.monotonic()
-        self._samples_end = self._sample_counts()
+        try:
+            while not self._stop.is_set():
+                if time.monotonic() >= t_end:
+                    break
+                self._tick()
+        finally:  # also when a fatal fault ends the loop: the armed window is in the summary
+            self.t_end = time.monotonic()
+            self._samples_end = self._sample_counts()
 
     def _sample_counts(self) -> dict[str, int]:
         return {role: r.stats.samples for role, r in (("wrist", self.wrist), ("probe", self.probe)) if r is not None}
@@ -746,6 +749,8 @@ class RunSession:
         wrist_before = loop.wrist
         try:
             cmd = loop.step(t)
+        except RobotConnectionLost as exc:
+            raise RunError(str(exc), EXIT_FAULT) from None
         except DeviceError as exc:
             raise RunError(f"{exc}. The run ends (the robot's watchdog stops it if it still runs)",
                            EXIT_FAULT) from None

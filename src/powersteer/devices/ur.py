@@ -19,6 +19,20 @@ kicks it from :meth:`URRobot.robot_state` (the loop reads the robot every cycle)
 the same cycle after a ``speedL``: both write the command register, and the controller sees only the last
 value of a cycle, so a kick after a ``speedL`` would swallow it.
 
+A lost connection. ur_rtde 1.6.5 heals a dropped control connection by itself, from two places: the
+control interface's own receive thread calls its ``reconnect()`` when its socket fails, and so does every
+command (``sendCommand``) that fails to send, in the caller's thread. Two threads then tear down and reopen the
+same sockets at once, and a command sent into that (e.g. a ``speedStop`` after the receive interface saw the
+controller go) can crash the process (a segmentation fault, seen on the emulated bench when its controller was
+killed while a run was armed). So the first sign of a lost connection (either interface reporting itself
+disconnected, or any ur_rtde call raising) marks the robot *lost* (:attr:`URRobot.lost`): from then on no call
+goes into the interfaces except their documented ``disconnect()``, which joins the control interface's receive
+thread before it closes anything; state reads and commands raise :class:`RobotConnectionLost` at once. Our own
+calls into ur_rtde are serialised by a lock, so two threads of this process never call it at the same time.
+Each command checks both interfaces first: the receive interface usually notices a dead controller before a
+command does (a command that is the first to meet the dead socket still runs ur_rtde's own reconnect attempt
+once, in our thread; that cannot be avoided from outside the library).
+
 Times. ``RobotState.t`` is the ``time.monotonic()`` at which this process first saw the controller
 timestamp of the state (the receive interface does not expose arrival times); while the stream stalls the
 timestamp does not change, ``t`` stays old, and the loop's stale-state check fires.
@@ -28,6 +42,7 @@ from __future__ import annotations
 
 import math
 import socket
+import threading
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -40,7 +55,8 @@ from powersteer.devices.errors import DeviceError
 from powersteer.protocols import dashboard as db
 from powersteer.protocols import rtde
 
-__all__ = ["URRobot", "probe_controller", "ROBOT_MODE_RUNNING", "SAFETY_MODE_NORMAL", "RUNTIME_PLAYING"]
+__all__ = ["URRobot", "RobotConnectionLost", "probe_controller", "ROBOT_MODE_RUNNING", "SAFETY_MODE_NORMAL",
+           "RUNTIME_PLAYING"]
 
 ROBOT_MODE_RUNNING = 7  # protocols.md §1.4
 SAFETY_MODE_NORMAL = 1
@@ -49,6 +65,10 @@ _RUNTIME_NAMES = {0: "STOPPING", 1: "STOPPED", 2: "PLAYING", 3: "PAUSING", 4: "P
 #: ur_rtde's accepted ranges (protocols.md §1.8: speedL acceleration [0, 150] m/s²)
 _TOOL_ACCEL_MAX = 150.0
 _RTDE_RATE = {"e-series": 500.0, "cb3": 125.0}  # protocols.md §1.6
+
+
+class RobotConnectionLost(DeviceError):
+    """The controller stopped answering (a lost RTDE connection); ``str(exc)`` is the operator's message."""
 
 
 def _hint(host: str) -> str:
@@ -208,11 +228,19 @@ class URRobot:
         self._last_ts: float | None = None
         self._last_arrival = 0.0
         self._commanded = False
+        self._lock = threading.RLock()
+        #: why the connection counts as lost (None while it is up); see the module docstring
+        self.lost: str | None = None
         self.connect()
 
     # ------------------------------------------------------------------ connection
     def connect(self) -> None:
         """Probe the controller (deadline), then open ur_rtde's receive and control interfaces, arm the watchdog."""
+        with self._lock:
+            self._connect()
+
+    def _connect(self) -> None:
+        self.lost = None
         self.version = probe_controller(self.host, self.cfg, self.timeout_s)
         try:
             import rtde_control
@@ -232,7 +260,11 @@ class URRobot:
         except Exception as exc:  # noqa: BLE001
             self._disconnect_quietly()
             raise _fail(self.host, port, f"ur_rtde RTDEControlInterface failed: {exc}") from None
-        ok = self._call("setWatchdog", self._ctl.setWatchdog, self.cfg.devices.ur_watchdog_min_hz)
+        try:
+            ok = self._call("setWatchdog", self._ctl.setWatchdog, self.cfg.devices.ur_watchdog_min_hz)
+        except DeviceError:
+            self._disconnect_quietly()
+            raise
         if not ok:
             self._disconnect_quietly()
             raise DeviceError(f"ur: the controller at {self.host} refused setWatchdog "
@@ -242,21 +274,24 @@ class URRobot:
 
     def reconnect(self) -> None:
         """Drop the ur_rtde interfaces and connect again (probe first)."""
-        self._disconnect_quietly()
-        self.connect()
+        with self._lock:
+            self._disconnect_quietly()
+            self._connect()
 
     def close(self) -> None:
-        """speedStop, stopScript, disconnect; best effort (never raises)."""
-        c = self._ctl
-        if c is not None:
-            for fn, args in ((getattr(c, "speedStop", None), (self.cfg.safety.stop_decel_mps2,)),
-                             (getattr(c, "stopScript", None), ())):
-                try:
-                    if fn is not None and c.isConnected():
+        """speedStop, stopScript, disconnect; best effort (never raises). After a lost connection only the
+        interfaces' ``disconnect()`` is called (see the module docstring)."""
+        with self._lock:
+            c = self._ctl
+            if c is not None and self.lost is None:
+                for fn, args in ((c.speedStop, (self.cfg.safety.stop_decel_mps2,)), (c.stopScript, ())):
+                    try:
+                        if not (self._rcv is not None and self._rcv.isConnected() and c.isConnected()):
+                            break
                         fn(*args)
-                except Exception:  # noqa: BLE001, S110 - closing must not raise
-                    pass
-        self._disconnect_quietly()
+                    except Exception:  # noqa: BLE001 - closing must not raise; a failure is a lost connection
+                        break
+            self._disconnect_quietly()
 
     def _disconnect_quietly(self) -> None:
         for obj in (self._ctl, self._rcv):
@@ -274,132 +309,149 @@ class URRobot:
         self.close()
 
     # ------------------------------------------------------------------ plumbing
+    def _lost_error(self) -> RobotConnectionLost:
+        return RobotConnectionLost(
+            f"ur: the robot controller at {self.host} stopped answering ({self.lost}): the robot's own watchdog "
+            f"stops it (no command for {1.0 / self.cfg.devices.ur_watchdog_min_hz:g} s, devices.ur_watchdog_min_hz). "
+            "Check the network cable and the controller (is it on? a pendant message?), then run again")
+
+    def _mark_lost(self, why: str) -> RobotConnectionLost:
+        if self.lost is None:
+            self.lost = why
+        return self._lost_error()
+
     def _need(self, which: str) -> Any:
-        obj = self._rcv if which == "receive" else self._ctl
-        if obj is None:
-            raise DeviceError(f"ur: not connected to {self.host} (closed or a failed connect); call reconnect()")
-        try:
-            connected = obj.isConnected()
-        except Exception as exc:  # noqa: BLE001
-            raise DeviceError(f"ur: {which} interface to {self.host} failed: {exc}; call reconnect()") from None
-        if not connected:
-            raise DeviceError(f"ur: lost the RTDE {which} connection to {self.host}:{self.cfg.devices.ur_rtde_port}; "
-                              f"call reconnect() ({_hint(self.host)})")
-        return obj
+        """The interface ``which`` ("receive" or "control") if it is connected; for the control interface the
+        receive interface must be connected too. RobotConnectionLost otherwise (and the robot is marked lost)."""
+        if self.lost is not None:
+            raise self._lost_error()
+        if self._rcv is None or self._ctl is None:
+            raise DeviceError(f"ur: not connected to {self.host} (the connection was closed, or it failed); "
+                              "connect again")
+        port = self.cfg.devices.ur_rtde_port
+        for name, obj in (("receive", self._rcv), ("control", self._ctl)):
+            try:
+                connected = obj.isConnected()
+            except Exception as exc:  # noqa: BLE001
+                raise self._mark_lost(f"the RTDE {name} interface failed: {exc}") from None
+            if not connected:
+                raise self._mark_lost(f"lost the RTDE {name} connection to {self.host}:{port}")
+            if name == which:
+                return obj
+        return self._ctl  # pragma: no cover - which is "receive" or "control"
 
     def _call(self, name: str, fn: Any, *args: Any) -> Any:
+        """One ur_rtde call; its exception is a lost connection (the arguments were checked before; ur_rtde
+        raises only when a socket failed and its own reconnect failed too)."""
         try:
             return fn(*args)
-        except Exception as exc:  # noqa: BLE001 - ur_rtde raises RuntimeError, range_error (ValueError) ...
-            raise DeviceError(f"ur: {name} on {self.host} failed: {exc}") from None
+        except Exception as exc:  # noqa: BLE001 - ur_rtde raises RuntimeError, boost errors, ...
+            raise self._mark_lost(f"{name} failed: {exc}") from None
 
     def _status_text(self) -> str:
-        try:
+        with self._lock:
             r = self._rcv
-            mode, safety, rt = r.getRobotMode(), r.getSafetyMode(), r.getRuntimeState()
-        except Exception:  # noqa: BLE001
-            return "robot state unavailable"
+            if r is None or self.lost is not None:
+                return "robot state unavailable"
+            try:
+                mode, safety, rt = r.getRobotMode(), r.getSafetyMode(), r.getRuntimeState()
+            except Exception:  # noqa: BLE001
+                return "robot state unavailable"
         return (f"robot mode {db.ROBOT_MODE_NAMES.get(mode, mode)}, safety mode "
                 f"{db.SAFETY_MODE_NAMES.get(safety, safety)}, program {_RUNTIME_NAMES.get(rt, rt)}")
 
-    def _command(self, name: str, fn: Any, *args: Any) -> None:
-        self._need("control")
-        ok = self._call(name, fn, *args)
-        self._commanded = True
+    def _command(self, name: str, *args: Any) -> None:
+        """The control interface's method ``name`` with ``args`` (both interfaces checked first)."""
+        with self._lock:
+            c = self._need("control")
+            ok = self._call(name, getattr(c, name), *args)
+            self._commanded = True
         if not ok:
             raise DeviceError(f"ur: the controller at {self.host} refused {name} ({self._status_text()}); "
-                              "clear a protective stop (dashboard 'unlock protective stop') and reconnect()")
+                              "clear a protective stop (dashboard 'unlock protective stop'), then run again")
 
     # ------------------------------------------------------------------ state in
     def robot_state(self) -> RobotState:
-        """TCP pose and speed (base frame), running = robot mode RUNNING and safety mode NORMAL."""
-        r = self._need("receive")
-        ts = self._call("getTimestamp", r.getTimestamp)
-        pose = np.asarray(self._call("getActualTCPPose", r.getActualTCPPose), dtype=float)
-        twist = np.asarray(self._call("getActualTCPSpeed", r.getActualTCPSpeed), dtype=float)
-        mode = self._call("getRobotMode", r.getRobotMode)
-        safety = self._call("getSafetyMode", r.getSafetyMode)
-        now = time.monotonic()
-        if ts != self._last_ts:
-            self._last_ts = ts
-            self._last_arrival = now
-        if not self._commanded and self._ctl is not None:
-            self._kick()
-        self._commanded = False
-        running = mode == ROBOT_MODE_RUNNING and safety == SAFETY_MODE_NORMAL
-        status = "ok" if running else self._status_text()
+        """TCP pose and speed (base frame), running = robot mode RUNNING and safety mode NORMAL.
+
+        In a cycle after one without a command it also kicks the watchdog (both interfaces checked first)."""
+        with self._lock:
+            r = self._need("receive")
+            ts = self._call("getTimestamp", r.getTimestamp)
+            pose = np.asarray(self._call("getActualTCPPose", r.getActualTCPPose), dtype=float)
+            twist = np.asarray(self._call("getActualTCPSpeed", r.getActualTCPSpeed), dtype=float)
+            mode = self._call("getRobotMode", r.getRobotMode)
+            safety = self._call("getSafetyMode", r.getSafetyMode)
+            now = time.monotonic()
+            if ts != self._last_ts:
+                self._last_ts = ts
+                self._last_arrival = now
+            if not self._commanded:
+                c = self._need("control")
+                self._call("kickWatchdog", c.kickWatchdog)  # False (e.g. stopped): the next command says why
+            self._commanded = False
+            running = mode == ROBOT_MODE_RUNNING and safety == SAFETY_MODE_NORMAL
+            status = "ok" if running else self._status_text()
         if pose.shape != (6,) or twist.shape != (6,):
             raise DeviceError(f"ur: {self.host} sent a TCP pose/speed of shape {pose.shape}/{twist.shape}, not (6,)")
         return RobotState(t=self._last_arrival, tcp_pose=pose, tcp_twist=twist, running=running, status=status)
 
-    def _kick(self) -> None:
-        try:
-            if self._ctl.isConnected():
-                self._ctl.kickWatchdog()
-        except Exception:  # noqa: BLE001, S110 - a failed kick shows up as a refused command next cycle
-            pass
-
     def kick_watchdog(self) -> None:
         """Feed the controller's watchdog in a cycle that sends no command."""
-        self._command("kickWatchdog", self._need("control").kickWatchdog)
+        self._command("kickWatchdog")
+
+    def _get(self, name: str) -> Any:
+        """The receive interface's getter ``name`` (the receive interface checked first)."""
+        with self._lock:
+            r = self._need("receive")
+            return self._call(name, getattr(r, name))
 
     def joint_positions(self) -> np.ndarray:
-        r = self._need("receive")
-        return np.asarray(self._call("getActualQ", r.getActualQ), dtype=float)
+        return np.asarray(self._get("getActualQ"), dtype=float)
 
     def robot_mode(self) -> int:
-        r = self._need("receive")
-        return int(self._call("getRobotMode", r.getRobotMode))
+        return int(self._get("getRobotMode"))
 
     def safety_mode(self) -> int:
-        r = self._need("receive")
-        return int(self._call("getSafetyMode", r.getSafetyMode))
+        return int(self._get("getSafetyMode"))
 
     def safety_status_bits(self) -> int:
-        r = self._need("receive")
-        return int(self._call("getSafetyStatusBits", r.getSafetyStatusBits))
+        return int(self._get("getSafetyStatusBits"))
 
     def runtime_state(self) -> int:
-        r = self._need("receive")
-        return int(self._call("getRuntimeState", r.getRuntimeState))
+        return int(self._get("getRuntimeState"))
 
     def controller_timestamp(self) -> float:
         """Controller time of the newest state, s (RTDE ``timestamp``)."""
-        r = self._need("receive")
-        return float(self._call("getTimestamp", r.getTimestamp))
+        return float(self._get("getTimestamp"))
 
     def tcp_force(self) -> np.ndarray:
         """The controller's ``actual_TCP_force`` (base frame, about the TCP, payload-compensated)."""
-        r = self._need("receive")
-        return np.asarray(self._call("getActualTCPForce", r.getActualTCPForce), dtype=float)
+        return np.asarray(self._get("getActualTCPForce"), dtype=float)
 
     # ------------------------------------------------------------------ commands out
     def speedl(self, twist_base: Sequence[float], accel: float) -> None:
         """speedL: TCP twist (base frame, m/s and rad/s) held until the next command."""
         v = _vec6(twist_base, "speedl twist")
         a = _positive(accel, "speedl acceleration (m/s²)", _TOOL_ACCEL_MAX)
-        c = self._need("control")
-        self._command("speedL", c.speedL, v, a, 0.0)
+        self._command("speedL", v, a, 0.0)
 
     def speed_stop(self, decel: float) -> None:
         """speedStop: decelerate the TCP to rest at ``decel`` m/s²."""
         a = _positive(decel, "speed_stop deceleration (m/s²)", _TOOL_ACCEL_MAX)
-        c = self._need("control")
-        self._command("speedStop", c.speedStop, a)
+        self._command("speedStop", a)
 
     def movel(self, pose: Sequence[float], speed: float, accel: float) -> None:
         """moveL to ``pose`` (x, y, z, rx, ry, rz; base frame); returns when the move has finished."""
         p = _vec6(pose, "movel pose")
-        c = self._need("control")
-        self._command("moveL", c.moveL, p, _positive(speed, "movel speed (m/s)"),
+        self._command("moveL", p, _positive(speed, "movel speed (m/s)"),
                       _positive(accel, "movel acceleration (m/s²)"), True)
         self._wait_async("moveL")
 
     def movej(self, q: Sequence[float], speed: float, accel: float) -> None:
         """moveJ to joint angles ``q`` (rad); returns when the move has finished."""
         qq = _vec6(q, "movej joint angles")
-        c = self._need("control")
-        self._command("moveJ", c.moveJ, qq, _positive(speed, "movej speed (rad/s)"),
+        self._command("moveJ", qq, _positive(speed, "movej speed (rad/s)"),
                       _positive(accel, "movej acceleration (rad/s²)"), True)
         self._wait_async("moveJ")
 
@@ -409,27 +461,26 @@ class URRobot:
         A synchronous ur_rtde move sends nothing while it waits, so the armed watchdog (no command-register
         update for 1/min_hz s) would stop the script in any move longer than that; hence async + kicks.
         """
-        c = self._need("control")
         period = 1.0 / self.frequency_hz
         deadline = time.monotonic() + self.cfg.devices.ur_move_timeout_s
         while True:
-            progress = self._call("getAsyncOperationProgress", c.getAsyncOperationProgress)
-            if progress < 0:
-                break
-            if time.monotonic() > deadline:
-                self._call("stopL", c.stopL, self.cfg.safety.stop_decel_mps2)
-                raise DeviceError(f"ur: {name} on {self.host} did not finish within "
-                                  f"{self.cfg.devices.ur_move_timeout_s} s (devices.ur_move_timeout_s); stopped")
-            self._call("kickWatchdog", c.kickWatchdog)
+            with self._lock:
+                c = self._need("control")
+                progress = self._call("getAsyncOperationProgress", c.getAsyncOperationProgress)
+                if progress < 0:
+                    break
+                if time.monotonic() > deadline:
+                    self._call("stopL", c.stopL, self.cfg.safety.stop_decel_mps2)
+                    raise DeviceError(f"ur: {name} on {self.host} did not finish within "
+                                      f"{self.cfg.devices.ur_move_timeout_s} s (devices.ur_move_timeout_s); stopped")
+                self._call("kickWatchdog", c.kickWatchdog)
             time.sleep(period)
         self._commanded = True
-        r = self._need("receive")
-        if not (self._call("getRobotMode", r.getRobotMode) == ROBOT_MODE_RUNNING
-                and self._call("getSafetyMode", r.getSafetyMode) == SAFETY_MODE_NORMAL
-                and self._call("getRuntimeState", r.getRuntimeState) == RUNTIME_PLAYING):
+        if not (self._get("getRobotMode") == ROBOT_MODE_RUNNING
+                and self._get("getSafetyMode") == SAFETY_MODE_NORMAL
+                and self._get("getRuntimeState") == RUNTIME_PLAYING):
             raise DeviceError(f"ur: {name} on {self.host} was cut short ({self._status_text()})")
 
     def zero_ft(self) -> None:
         """zeroFtSensor: zero the controller's TCP force (not the Robotiq)."""
-        c = self._need("control")
-        self._command("zeroFtSensor", c.zeroFtSensor)
+        self._command("zeroFtSensor")
