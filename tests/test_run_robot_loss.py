@@ -14,6 +14,8 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
+import struct
 import threading
 import time
 import tomllib
@@ -21,6 +23,7 @@ import tomllib
 import pytest
 
 from powersteer.calibrate import FILE_FORMAT
+from powersteer.devices import ur
 from powersteer.hardware import EXIT_FAULT
 from powersteer.record import read_metadata
 from test_run_helpers import bench, make_config, session, wait_for
@@ -88,3 +91,31 @@ def test_the_controller_killed_while_armed_ends_the_run_with_exit_3_and_a_summar
                     "0.480 kg, centre of mass (-12.5, -0.3, -70.0) mm in the sensor frame"]
     logged = tomllib.loads(read_metadata(out / "log.mcap")["config_toml"])
     assert logged["gravity"]["com_m"][2] == -0.07 and logged["gravity"]["calibration_file"] == str(cal)
+
+
+@pytest.mark.skipif(not hasattr(socket, "TCP_INFO"), reason="the kernel's TCP state is read on Linux only")
+@pytest.mark.parametrize(("how", "state"), [("close", "CLOSE_WAIT"), ("reset", "CLOSE")])
+def test_the_links_read_the_kernels_state_of_a_connection_the_peer_closed(how, state):
+    """What URRobot checks before each call into ur_rtde: a peer's FIN (CLOSE_WAIT) or reset (CLOSE) shows in the
+    kernel's TCP state at once, without reading the socket (ur_rtde's threads own it)."""
+    with socket.create_server(("127.0.0.1", 0)) as srv, socket.create_server(("127.0.0.1", 0)) as other_srv:
+        links = ur.RtdeLinks(srv.getsockname()[1])
+        before = ur._socket_inodes()
+        lib = socket.create_connection(srv.getsockname())              # "the library's" connection
+        other = socket.create_connection(other_srv.getsockname())      # another port: not adopted
+        peer, _ = srv.accept()
+        try:
+            assert links.adopt(before) == 1
+            assert links.broken() is None
+            if how == "reset":
+                peer.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+            peer.close()
+            t_end = time.monotonic() + 2.0
+            while links.broken() is None and time.monotonic() < t_end:
+                time.sleep(0.001)
+            assert links.broken() == state
+        finally:
+            for s in (lib, other, peer):
+                s.close()
+            links.close()
+        assert links.socks == []

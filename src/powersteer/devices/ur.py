@@ -24,14 +24,18 @@ control interface's own receive thread calls its ``reconnect()`` when its socket
 command (``sendCommand``) that fails to send, in the caller's thread. Two threads then tear down and reopen the
 same sockets at once, and a command sent into that (e.g. a ``speedStop`` after the receive interface saw the
 controller go) can crash the process (a segmentation fault, seen on the emulated bench when its controller was
-killed while a run was armed). So the first sign of a lost connection (either interface reporting itself
-disconnected, or any ur_rtde call raising) marks the robot *lost* (:attr:`URRobot.lost`): from then on no call
-goes into the interfaces except their documented ``disconnect()``, which joins the control interface's receive
-thread before it closes anything; state reads and commands raise :class:`RobotConnectionLost` at once. Our own
-calls into ur_rtde are serialised by a lock, so two threads of this process never call it at the same time.
-Each command checks both interfaces first: the receive interface usually notices a dead controller before a
-command does (a command that is the first to meet the dead socket still runs ur_rtde's own reconnect attempt
-once, in our thread; that cannot be avoided from outside the library).
+killed while a run was armed). So the first sign of a lost connection (a TCP connection closed, either
+interface reporting itself disconnected, or any ur_rtde call raising) marks the robot *lost*
+(:attr:`URRobot.lost`): from then on no call goes into the interfaces except their documented
+``disconnect()``, which joins the control interface's receive thread before it closes anything; state reads
+and commands raise :class:`RobotConnectionLost` at once. Our own calls into ur_rtde are serialised by a lock,
+so two threads of this process never call it at the same time.
+
+Each call checks the connections first, without asking ur_rtde's threads: the kernel's state of the TCP
+connections ur_rtde opened to the RTDE port (:class:`RtdeLinks`, Linux: a controller that closed or reset them
+reads CLOSE_WAIT or CLOSE the moment its FIN or RST arrives), then both interfaces' ``isConnected()``. So a
+command is not the first to meet a dead socket, which would run ur_rtde's reconnect in our thread beside its
+receive thread's; what is left is a controller that dies in the microseconds between the check and the send.
 
 Times. ``RobotState.t`` is the ``time.monotonic()`` at which this process first saw the controller
 timestamp of the state (the receive interface does not expose arrival times); while the stream stalls the
@@ -41,6 +45,7 @@ timestamp does not change, ``t`` stays old, and the loop's stale-state check fir
 from __future__ import annotations
 
 import math
+import os
 import socket
 import threading
 import time
@@ -55,8 +60,8 @@ from powersteer.devices.errors import DeviceError
 from powersteer.protocols import dashboard as db
 from powersteer.protocols import rtde
 
-__all__ = ["URRobot", "RobotConnectionLost", "probe_controller", "ROBOT_MODE_RUNNING", "SAFETY_MODE_NORMAL",
-           "RUNTIME_PLAYING"]
+__all__ = ["URRobot", "RobotConnectionLost", "RtdeLinks", "probe_controller", "ROBOT_MODE_RUNNING",
+           "SAFETY_MODE_NORMAL", "RUNTIME_PLAYING"]
 
 ROBOT_MODE_RUNNING = 7  # protocols.md §1.4
 SAFETY_MODE_NORMAL = 1
@@ -69,6 +74,83 @@ _RTDE_RATE = {"e-series": 500.0, "cb3": 125.0}  # protocols.md §1.6
 
 class RobotConnectionLost(DeviceError):
     """The controller stopped answering (a lost RTDE connection); ``str(exc)`` is the operator's message."""
+
+
+#: Linux TCP states (include/net/tcp_states.h)
+_TCP_ESTABLISHED = 1
+_TCP_STATES = {1: "ESTABLISHED", 2: "SYN_SENT", 3: "SYN_RECV", 4: "FIN_WAIT1", 5: "FIN_WAIT2", 6: "TIME_WAIT",
+               7: "CLOSE", 8: "CLOSE_WAIT", 9: "LAST_ACK", 10: "LISTEN", 11: "CLOSING"}
+
+
+def _socket_inodes() -> dict[int, int]:
+    """This process's open sockets, file descriptor -> socket inode (Linux /proc; empty elsewhere)."""
+    out: dict[int, int] = {}
+    try:
+        names = os.listdir("/proc/self/fd")
+    except OSError:
+        return out
+    for n in names:
+        try:
+            link = os.readlink(f"/proc/self/fd/{n}")
+        except OSError:
+            continue
+        if link.startswith("socket:[") and link.endswith("]"):
+            out[int(n)] = int(link[8:-1])
+    return out
+
+
+class RtdeLinks:
+    """The kernel's view of the TCP connections a library opened to one port, read without the library.
+
+    :meth:`adopt` takes the TCP sockets connected to ``port`` that appeared since a :func:`_socket_inodes`
+    snapshot (each as a duplicate of its descriptor, so a number reused after the library closed its socket is
+    never read); :meth:`broken` gives the state of the first one that is no longer ESTABLISHED
+    (``getsockopt(TCP_INFO)``: CLOSE_WAIT once the peer's FIN arrived, CLOSE after a reset), or None. Where the
+    platform has no ``/proc`` or ``TCP_INFO`` nothing is adopted and :meth:`broken` is always None. :meth:`close`
+    closes the duplicates (the connections close when the library has closed its own descriptors too)."""
+
+    def __init__(self, port: int) -> None:
+        self.port = int(port)
+        self.socks: list[socket.socket] = []
+
+    def adopt(self, before: dict[int, int]) -> int:
+        """Take the new connections to :attr:`port`; returns how many."""
+        if not hasattr(socket, "TCP_INFO"):
+            return 0
+        old = set(before.values())
+        n = 0
+        for fd, ino in _socket_inodes().items():
+            if ino in old:
+                continue
+            try:
+                s = socket.socket(fileno=os.dup(fd))
+            except OSError:
+                continue
+            try:
+                keep = s.type == socket.SOCK_STREAM and s.getpeername()[1] == self.port
+            except (OSError, IndexError, TypeError):
+                keep = False
+            if keep:
+                self.socks.append(s)
+                n += 1
+            else:
+                s.close()
+        return n
+
+    def broken(self) -> str | None:
+        for s in self.socks:
+            try:
+                state = s.getsockopt(socket.IPPROTO_TCP, socket.TCP_INFO, 1)[0]
+            except OSError as exc:
+                return f"unreadable: {exc}"
+            if state != _TCP_ESTABLISHED:
+                return _TCP_STATES.get(state, str(state))
+        return None
+
+    def close(self) -> None:
+        for s in self.socks:
+            s.close()
+        self.socks.clear()
 
 
 def _hint(host: str) -> str:
@@ -229,6 +311,7 @@ class URRobot:
         self._last_arrival = 0.0
         self._commanded = False
         self._lock = threading.RLock()
+        self._links = RtdeLinks(cfg.devices.ur_rtde_port)
         #: why the connection counts as lost (None while it is up); see the module docstring
         self.lost: str | None = None
         self.connect()
@@ -248,10 +331,13 @@ class URRobot:
         except ImportError as exc:
             raise DeviceError(f"ur: the ur-rtde package is missing ({exc}); install ur-rtde==1.6.5") from None
         port = self.cfg.devices.ur_rtde_port
+        before = _socket_inodes()
         try:
             self._rcv = rtde_receive.RTDEReceiveInterface(self.host, self.frequency_hz)
         except Exception as exc:  # noqa: BLE001 - every ur_rtde failure becomes a DeviceError
             raise _fail(self.host, port, f"ur_rtde RTDEReceiveInterface failed: {exc}") from None
+        self._links.adopt(before)
+        before = _socket_inodes()
         flags = rtde_control.RTDEControlInterface.FLAG_UPLOAD_SCRIPT
         if self.upper_range_registers:
             flags |= rtde_control.RTDEControlInterface.FLAG_UPPER_RANGE_REGISTERS
@@ -260,6 +346,7 @@ class URRobot:
         except Exception as exc:  # noqa: BLE001
             self._disconnect_quietly()
             raise _fail(self.host, port, f"ur_rtde RTDEControlInterface failed: {exc}") from None
+        self._links.adopt(before)
         try:
             ok = self._call("setWatchdog", self._ctl.setWatchdog, self.cfg.devices.ur_watchdog_min_hz)
         except DeviceError:
@@ -301,6 +388,7 @@ class URRobot:
                 except Exception:  # noqa: BLE001, S110
                     pass
         self._ctl = self._rcv = None
+        self._links.close()
 
     def __enter__(self) -> URRobot:
         return self
@@ -321,14 +409,18 @@ class URRobot:
         return self._lost_error()
 
     def _need(self, which: str) -> Any:
-        """The interface ``which`` ("receive" or "control") if it is connected; for the control interface the
-        receive interface must be connected too. RobotConnectionLost otherwise (and the robot is marked lost)."""
+        """The interface ``which`` ("receive" or "control") if it is connected (the TCP connections first, see
+        :class:`RtdeLinks`); for the control interface the receive interface must be connected too.
+        RobotConnectionLost otherwise (and the robot is marked lost)."""
         if self.lost is not None:
             raise self._lost_error()
         if self._rcv is None or self._ctl is None:
             raise DeviceError(f"ur: not connected to {self.host} (the connection was closed, or it failed); "
                               "connect again")
         port = self.cfg.devices.ur_rtde_port
+        broken = self._links.broken()
+        if broken is not None:
+            raise self._mark_lost(f"the RTDE connection to {self.host}:{port} was closed or reset, TCP {broken}")
         for name, obj in (("receive", self._rcv), ("control", self._ctl)):
             try:
                 connected = obj.isConnected()
