@@ -148,6 +148,20 @@ class RebiasRefusal(NamedTuple):
     message: str
 
 
+def _rebias_fault_refusal(faults: Any, probe_present: bool) -> RebiasRefusal | None:
+    """The fault half of :func:`rebias_refusal` (also what cancels a running average): a fault other than the
+    sensor jump the rebias clears; a stale probe counts unless there is no probe."""
+    bad = sorted(r.value for r in faults
+                 if r in FAULT_REASONS | {Reason.PROBE_STALE}
+                 and r not in (Reason.WRIST_JUMP, Reason.PROBE_JUMP)
+                 and not (r is Reason.PROBE_STALE and not probe_present))
+    if not bad:
+        return None
+    return RebiasRefusal("fault", f"rebias refused: {', '.join(bad)} (a fault besides the sensor jump): the "
+                         "average needs both sensors streaming and the robot's state. Wait until the inputs are "
+                         "healthy again (the readers reconnect by themselves), then rebias again (r + Enter)")
+
+
 def rebias_refusal(cfg: Config, *, faults: Any = (), speed_mps: float, angular_speed_rps: float, tilt_rad: float,
                    gravity_identified: bool, probe_present: bool = True) -> RebiasRefusal | None:
     """The in-run rebias decision before averaging (None: go ahead), checked in this order:
@@ -163,14 +177,9 @@ def rebias_refusal(cfg: Config, *, faults: Any = (), speed_mps: float, angular_s
 
     A hand on the tool is the controller's stillness check's business (while it averages).
     """
-    bad = sorted(r.value for r in faults
-                 if r in FAULT_REASONS | {Reason.PROBE_STALE}
-                 and r not in (Reason.WRIST_JUMP, Reason.PROBE_JUMP)
-                 and not (r is Reason.PROBE_STALE and not probe_present))
-    if bad:
-        return RebiasRefusal("fault", f"rebias refused: {', '.join(bad)} (a fault besides the sensor jump): the "
-                             "average needs both sensors streaming and the robot's state. Wait until the inputs are "
-                             "healthy again (the readers reconnect by themselves), then rebias again (r + Enter)")
+    bad = _rebias_fault_refusal(faults, probe_present)
+    if bad is not None:
+        return bad
     v_max, w_max = cfg.analysis.stop_speed_mps, cfg.calibration.still_angular_rps
     if not (speed_mps < v_max and angular_speed_rps < w_max):
         return RebiasRefusal("moving", f"rebias refused: the robot still moves ({speed_mps * 1e3:.1f} mm/s, "
@@ -600,7 +609,7 @@ class RunSession:
                      "speedL is sent")
         else:
             dist = float(np.linalg.norm(np.asarray(st.tcp_pose[:3]) - np.asarray(home[:3])))
-            question = (f"move the robot at {self.host} to the home pose {_fmt_pose(home)} (probe pointing down, "
+            question = (f"move the robot at {self.host} to the home pose {_fmt_vec(home)} (probe pointing down, "
                         f"{100 * dist:.1f} cm away, at {cfg.run.home_speed_mps * 100:g} cm/s)?")
             if not self.yes:
                 if not self._ask(question):
@@ -772,7 +781,7 @@ class RunSession:
             raise RunError(f"ur: the robot at {self.host} stopped ({st.status}); the run ends. Clear the stop on "
                            "the teach pendant and run again", EXIT_FAULT)
         faults = frozenset(r for r in cmd.reasons if (r in FAULT_REASONS or r is Reason.PROBE_STALE)
-                           and not self._no_sample_yet(r))
+                           and not loop.no_sample_yet(r))
         self._announce_faults(faults, t)
         while self._notes:
             self.say(self._notes.popleft())
@@ -786,17 +795,13 @@ class RunSession:
             if self._rearm_req.is_set():
                 self._rearm_req.clear()
                 jump = self.controller.safety.jump
-                if self._rb_phase is not None:
-                    ok = False
-                    self.say("cannot re-arm during the rebias; re-arm after its result")
-                else:
-                    ok = self.controller.arm()
+                ok = self._rb_phase is None and self.controller.arm()
                 if ok:
                     self._healthy_note = False
                     loop.event(t, "re-armed")
                     self.say("re-armed: hand guiding on")
                 elif self._rb_phase is not None:
-                    pass
+                    self.say("cannot re-arm during the rebias; re-arm after its result")
                 elif jump is not None:
                     self.say(f"cannot re-arm yet: {jump.value} is latched until both sensors are rebiased: hands "
                              "off the tool, then " + ("r + Enter" if self.operator_input else "rebias()"))
@@ -860,8 +865,7 @@ class RunSession:
                                     f"{cfg.run.rebias_settle_timeout_s:g} s (run.rebias_settle_timeout_s); "
                                     "rebias again (r + Enter)")
         elif phase == "averaging":
-            bad = rebias_refusal(cfg, faults=faults, speed_mps=0.0, angular_speed_rps=0.0, tilt_rad=0.0,
-                                 gravity_identified=True, probe_present=self.probe is not None)
+            bad = _rebias_fault_refusal(faults, self.probe is not None)
             if ctl.rebiasing and bad is not None:
                 # a fault while averaging (a dropout, a stale robot state): the readings around it are not one
                 # still, hands-off set; the average is abandoned and the old offsets kept
@@ -919,13 +923,6 @@ class RunSession:
                 continue
             self._fault_message(r, t)
         self._active = faults
-
-    def _no_sample_yet(self, r: Reason) -> bool:
-        """A stale sensor that has not sent the loop its first sample: the first cycles of the start-up rebias
-        (the start-up checks cover a sensor that sends nothing), or a probe that is not there (``--probe none``).
-        Not a fault: no message, not on the status line."""
-        return ((r is Reason.WRIST_STALE and self.loop.wrist is None)
-                or (r is Reason.PROBE_STALE and self.loop.probe is None))
 
     def _fault_message(self, r: Reason, t: float) -> None:
         cfg = self.cfg
@@ -1137,7 +1134,3 @@ def _ms(x: float) -> str:
 
 def _fmt_vec(v: Any) -> str:
     return "(" + ", ".join(f"{float(x):.3f}" for x in v) + ")"
-
-
-def _fmt_pose(p: list[float]) -> str:
-    return "(" + ", ".join(f"{x:.3f}" for x in p) + ")"

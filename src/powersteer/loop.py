@@ -113,6 +113,11 @@ class ControlLoop:
         if self.recorder is not None:
             self.recorder.event(t, text)
 
+    def no_sample_yet(self, r: Reason) -> bool:
+        """``r`` is a stale sensor that has not sent the loop its first sample (no fault: see the module
+        docstring)."""
+        return (r is Reason.WRIST_STALE and self.wrist is None) or (r is Reason.PROBE_STALE and self.probe is None)
+
     def step(self, t: float) -> Command:
         world, ctl, rec = self.world, self.controller, self.recorder
         # 1. read
@@ -151,8 +156,8 @@ class ControlLoop:
             faults = frozenset(r for r in reasons if r in _EVENT_REASONS)
             new = faults - self._active_faults
             for r in sorted(new, key=reasons.index):  # in the controller's order (sets iterate by hash)
-                if (r is Reason.WRIST_STALE and self.wrist is None) or (r is Reason.PROBE_STALE and self.probe is None):
-                    continue  # no sample yet (see the module docstring)
+                if self.no_sample_yet(r):
+                    continue  # see the module docstring
                 self.stats.faults[r.value] = self.stats.faults.get(r.value, 0) + 1
                 self.event(t, f"fault: {r.value}")
             self._active_faults = faults

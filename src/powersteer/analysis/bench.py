@@ -53,6 +53,7 @@ from powersteer.analysis.metrics import (
     frequency_response,
     lift_off_events,
     min_port_energy,
+    noise_reduction,
     pose_jitter,
 )
 from powersteer.config import (
@@ -361,7 +362,7 @@ def _row(job: Job, cfg: Config, s: Mapping[str, Any], log: Mapping[str, Any]) ->
         for a, ax in enumerate("xyz"):
             row[f"noise_raw_max_{ax}_n"] = raw[a]
             row[f"noise_filt_max_{ax}_n"] = filt[a]
-        row["noise_reduction"] = float(min(r / f for r, f in zip(raw, filt, strict=True)))
+        row["noise_reduction"] = noise_reduction(raw, filt)
     tr = log.get("/truth")
     st = log.get("/robot/state")
     if job.scenario == "release" and st is not None and tr is not None:

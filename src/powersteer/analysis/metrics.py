@@ -28,6 +28,7 @@ __all__ = [
     "CoastResult",
     "ForceStats",
     "static_noise",
+    "noise_reduction",
     "segment_summary",
     "resample",
     "xcorr_lag",
@@ -959,6 +960,15 @@ def summarize(
     return out
 
 
+def noise_reduction(raw_max_abs: Any, filtered_max_abs: Any) -> float | None:
+    """The smallest over the axes of raw / filtered static max |noise| (the bench's target number, issue 6);
+    axes whose filtered noise is exactly zero are skipped; None without the numbers."""
+    if not raw_max_abs or not filtered_max_abs:
+        return None
+    ratios = [float(r) / float(f) for r, f in zip(raw_max_abs, filtered_max_abs, strict=True) if f > 0]
+    return min(ratios) if ratios else None
+
+
 #: the figures :func:`segment_summary` keeps for a segment, by its name (others: ``DEFAULT_SEGMENT_KEYS``)
 SEGMENT_KEYS: dict[str, tuple[str, ...]] = {
     "static": ("noise_reduction", "static_noise_raw_max_abs_n", "static_noise_filtered_max_abs_n",
@@ -1000,9 +1010,8 @@ def segment_summary(log_tables: Mapping[str, Any], *, config: Config | AnalysisC
         t0, t1 = float(t[i0]), float(t[i1 - 1])
         windowed = {k: tab.window(t0, t1) for k, tab in log_tables.items()}
         m = summarize(windowed, name, config=config)
-        raw, filt = m.get("static_noise_raw_max_abs_n"), m.get("static_noise_filtered_max_abs_n")
-        m["noise_reduction"] = (min(r / f for r, f in zip(raw, filt, strict=True) if f > 0)
-                                if raw and filt and any(f > 0 for f in filt) else None)
+        m["noise_reduction"] = noise_reduction(m.get("static_noise_raw_max_abs_n"),
+                                               m.get("static_noise_filtered_max_abs_n"))
         row: dict[str, Any] = {"segment": name, "t0_s": t0, "t1_s": t1}
         row.update({k: m.get(k) for k in SEGMENT_KEYS.get(name, DEFAULT_SEGMENT_KEYS)})
         row["limiter_cycles"] = m.get("limiter_cycles") or {}
