@@ -13,8 +13,11 @@ from powersteer.calibrate import URRig, plan_poses, run_gravity_calibration
 from powersteer.config import Config
 
 pytest.importorskip("rtde_control")
-pytestmark = pytest.mark.skipif(os.environ.get("POWERSTEER_SKIP_SLOW") == "1",
-                                reason="POWERSTEER_SKIP_SLOW=1: the emulated-robot calibration takes ~30 s")
+pytestmark = [
+    pytest.mark.realtime,  # wall-clock emulators: run one at a time (tests/conftest.py)
+    pytest.mark.skipif(os.environ.get("POWERSTEER_SKIP_SLOW") == "1",
+                       reason="POWERSTEER_SKIP_SLOW=1: the emulated-robot calibration takes ~30 s"),
+]
 
 
 def test_gravity_calibration_on_the_emulated_robot():

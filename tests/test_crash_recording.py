@@ -17,6 +17,8 @@ import pytest
 from powersteer.config import load_config
 from powersteer.record import read_log
 
+pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
+
 CFG = load_config()
 _PROGRESS = re.compile(r"\]\s+([0-9.]+)/")
 

@@ -16,6 +16,8 @@ from powersteer.core.types import ProbeSample
 from powersteer.devices.loadcell import LoadCellHealth, LoadCellReader
 from powersteer.emulators.sensors import LoadCellEmulator
 
+pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
+
 FAST = fast_devices(loadcell_pinned_samples=10)
 D = DevicesConfig()
 

@@ -16,6 +16,8 @@ from powersteer.emulators.pty import PtyPort
 from powersteer.emulators.sensors import RobotiqSerialEmulator
 from powersteer.protocols import robotiq as rq
 
+pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
+
 FAST = fast_devices(robotiq_jam_settle_s=0.02, robotiq_echo_timeout_s=0.3)
 
 hub = hub_fixture(seed=2)

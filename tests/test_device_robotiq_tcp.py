@@ -19,6 +19,8 @@ from powersteer.devices.robotiq import RobotiqTcpReader
 from powersteer.emulators.sensors import RobotiqTcpEmulator
 from powersteer.protocols import robotiq as rq
 
+pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
+
 FAST = fast_devices()
 
 hub = hub_fixture(seed=1)

@@ -16,6 +16,8 @@ from powersteer.emulators.ur import free_loopback_host
 from powersteer.emulators.ur_process import UrEmulatorProcess
 from powersteer.protocols import dashboard as db
 
+pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
+
 pytest.importorskip("rtde_control")
 
 

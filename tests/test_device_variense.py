@@ -16,6 +16,8 @@ from powersteer.devices.variense import VarienseReader
 from powersteer.emulators.sensors import VarienseEmulator
 from powersteer.protocols import variense as vp
 
+pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
+
 FAST = fast_devices()
 
 hub = hub_fixture(seed=3)

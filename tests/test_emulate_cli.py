@@ -22,6 +22,8 @@ from powersteer.emulators.ur import free_loopback_host
 from powersteer.record import read_log
 from test_run_helpers import TEST_OVERRIDES, make_config
 
+pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
+
 pytest.importorskip("rtde_control")
 
 CLI = [sys.executable, "-m", "powersteer.cli"]

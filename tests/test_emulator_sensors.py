@@ -23,6 +23,8 @@ from powersteer.protocols import loadcell as lcp
 from powersteer.protocols import robotiq as rq
 from powersteer.protocols import variense as vp
 
+pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
+
 hub = hub_fixture(seed=5)
 
 

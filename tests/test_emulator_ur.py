@@ -22,6 +22,8 @@ from powersteer.protocols import dashboard as db
 from powersteer.protocols import rtde
 from powersteer.twin import Twin
 
+pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
+
 rtde_control = pytest.importorskip("rtde_control")
 rtde_receive = pytest.importorskip("rtde_receive")
 

@@ -18,6 +18,8 @@ from powersteer.analysis.fault_matrix import (  # noqa: E402
 )
 from powersteer.config import load_config  # noqa: E402
 
+pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
+
 CFG = load_config()
 
 

@@ -21,6 +21,8 @@ from powersteer.correction.robot import pairs_from_samples
 from powersteer.record import read_log
 from test_run_helpers import TEST_OVERRIDES, bench, make_config
 
+pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
+
 pytest.importorskip("rtde_control")
 
 N = 250   # 5 s at the probe's 50 Hz

@@ -22,6 +22,8 @@ from powersteer.record import read_log
 from powersteer.sim import run_sim
 from test_run_helpers import armed_window, bench, make_config, session
 
+pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
+
 pytest.importorskip("rtde_control")
 
 

@@ -17,6 +17,8 @@ import pytest
 from powersteer.record import read_log
 from test_run_helpers import bench, cmd_speed, make_config, session, wait_for
 
+pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
+
 pytest.importorskip("rtde_control")
 
 

@@ -31,6 +31,8 @@ from powersteer.hardware import (
 from powersteer.record import read_log
 from test_run_helpers import bench, cmd_speed, make_config, session, wait_for
 
+pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
+
 #: a bound of this many standard deviations (two-sided, per axis: 6e-5 of false alarms under Gaussian noise)
 K_SIGMA = 4.0
 

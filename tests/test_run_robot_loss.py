@@ -28,6 +28,8 @@ from powersteer.hardware import EXIT_FAULT
 from powersteer.record import read_metadata
 from test_run_helpers import bench, make_config, session, wait_for
 
+pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
+
 pytest.importorskip("rtde_control")
 
 

@@ -16,6 +16,8 @@ from powersteer.emulators.ur import free_loopback_host
 from powersteer.hardware import EXIT_STARTUP, EXIT_USAGE, RunSession
 from test_run_helpers import TEST_OVERRIDES, bench, make_config, session
 
+pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
+
 pytest.importorskip("rtde_control")
 
 
