@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import math
-import time
 
 import numpy as np
 import pytest
@@ -71,14 +70,13 @@ def _check_ten_param(cal, mass, com, fbias, tbias) -> None:
 def full_run():
     cfg = Config()
     tw = _twin(cfg)
-    t0 = time.perf_counter()
     cal = run_gravity_calibration(TwinRig(tw), cfg)
-    wall = time.perf_counter() - t0
-    return cfg, tw, cal, wall
+    return cfg, tw, cal
 
 
-def test_full_calibration_default_tool_faster_than_real_time(full_run):
-    cfg, tw, cal, wall = full_run
+def test_full_calibration_default_tool(full_run):
+    """The whole default run (its speed, robot seconds per wall second, is in benchmarks/calibration.py)."""
+    cfg, tw, cal = full_run
     tool = cfg.twin.tool
     assert len(cal.records) == 32 and cal.samples_per_pose == 1000 and int(cal.holdout.sum()) == 4
     # the twin's sensor is un-biased: the ten-parameter biases are zero
@@ -94,15 +92,12 @@ def test_full_calibration_default_tool_faster_than_real_time(full_run):
     # the seed's model has no c_z: with the tool's 7 cm c_z its torque residual is ~ m g |c_z| sin(tilt)
     assert cal.seed.parameters[0] == pytest.approx(tool.mass_kg * 9.81, rel=MASS_REL)
     assert cal.seed_holdout_rms_torque_nm > 10 * cal.holdout_rms_torque_nm
-    # 32 x 1000 samples at 100 Hz is 320 s of readings alone: far faster than real time, under a minute
-    sim_s = tw.time
-    print(f"\nfull calibration: {sim_s:.0f} s of robot time in {wall:.1f} s wall ({sim_s / wall:.0f}x real time)")
-    assert sim_s > 320.0
-    assert wall < 60.0
+    # 32 x 1000 samples at 100 Hz is 320 s of readings alone, plus the moves between the poses
+    assert tw.time > 320.0
 
 
 def test_report_file_and_apply_calibration(full_run, tmp_path):
-    cfg, tw, cal, _ = full_run
+    cfg, tw, cal = full_run
     files = write_report(cal, tmp_path / "rep")
     for key in ("calibration_file", "report", "residuals_plot", "radar_plot", "summary"):
         assert (tmp_path / "rep").joinpath(files[key].rsplit("/", 1)[-1]).stat().st_size > 0

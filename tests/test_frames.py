@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import timeit
 
 import numpy as np
 import pytest
@@ -184,13 +183,3 @@ def test_bad_inputs_raise_clear_errors() -> None:
         fr.euler_zyx_to_matrix(0.0, math.nan, 0.0)
 
 
-def test_hot_path_is_cheap() -> None:
-    r = np.array([0.1, -2.9, 0.3])
-    w = np.arange(6.0)
-    R = fr.rotvec_to_matrix(r)
-    n = 2000
-    t_rot = min(timeit.repeat(lambda: fr.rotvec_to_matrix(r), number=n, repeat=5)) / n
-    t_wr = min(timeit.repeat(lambda: fr.transport_wrench(R, r, w), number=n, repeat=5)) / n
-    print(f"rotvec_to_matrix {t_rot * 1e6:.2f} us, transport_wrench {t_wr * 1e6:.2f} us")
-    # loose bound (shared 2-core machine): scipy's Rotation round trip takes ~30-50 us
-    assert t_rot < 30e-6 and t_wr < 30e-6

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import timeit
 
 import numpy as np
 import pytest
@@ -298,11 +297,10 @@ def test_model_input_errors() -> None:
         gr.identify([], GravityConfig(model="none"))
 
 
-def test_compensate_is_a_few_microseconds() -> None:
+def test_compensate_is_the_reading_less_the_hand_free_reading() -> None:
+    """The hot-path form (no validation; its cost is in benchmarks/hot_path.py) equals the definition."""
     model = gr.from_config(Config().gravity, R_HOME)
     R = Rotation.random(random_state=1).as_matrix()
     w = np.linspace(-3, 3, 6)
-    n = 5000
-    t = min(timeit.repeat(lambda: model.compensate(w, R), number=n, repeat=5)) / n
-    print(f"\ncompensate: {t * 1e6:.2f} us per call")
-    assert t < 20e-6  # loose: a shared 2-core machine; measured ~2 us
+    np.testing.assert_allclose(model.compensate(w, R), w - model.expected_wrench(R), atol=1e-15)
+    np.testing.assert_allclose(model.compensate(model.expected_wrench(R_HOME), R_HOME), np.zeros(6), atol=1e-12)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -221,20 +220,6 @@ def test_bad_input_errors_name_the_problem(tmp_path):
         read_log(bad)
     with pytest.raises(ValueError, match="no such file"):
         read_log(tmp_path / "missing.mcap")
-
-
-def test_write_cost_per_message(tmp_path):
-    """The loop writes ~5 topics at 500 Hz: a write must stay in the tens of microseconds."""
-    w = np.random.default_rng(0).normal(size=6)
-    n = 5000
-    with Recorder(tmp_path / "cost.mcap", {}) as rec:
-        rec.write(TOPIC_WRIST_RAW, 0.0, {"wrench_sensor": w, "seq": 0})
-        t0 = time.perf_counter()
-        for i in range(1, n):
-            rec.write(TOPIC_WRIST_RAW, i * DT, {"wrench_sensor": w, "seq": i})
-        us = (time.perf_counter() - t0) / (n - 1) * 1e6
-    print(f"Recorder.write: {us:.1f} us per message")
-    assert us < 60.0  # generous for a shared 2-core machine; typically ~12 us
 
 
 def test_each_command_names_the_newest_samples_it_was_given(tmp_path):

@@ -2,7 +2,6 @@
 
 import math
 import threading
-import time
 
 import pytest
 
@@ -110,24 +109,3 @@ def test_concurrent_writer_and_readers_see_whole_rows_and_exact_losses():
         assert seen + lost == n_writes  # every row was either read or reported lost, exactly once
 
 
-def test_cost_is_far_below_the_control_period():
-    table = StateTable(256)
-    n = 20000
-    t0 = time.perf_counter()
-    for i in range(n):
-        table.write(i)
-    t_write = (time.perf_counter() - t0) / n
-    t0 = time.perf_counter()
-    for _ in range(n):
-        table.latest()
-    t_latest = (time.perf_counter() - t0) / n
-    t0 = time.perf_counter()
-    for _ in range(n):
-        table.read_since(n - 1)
-    t_since = (time.perf_counter() - t0) / n
-    print(
-        f"write {t_write * 1e6:.2f} us, latest {t_latest * 1e6:.2f} us, "
-        f"read_since(1 row) {t_since * 1e6:.2f} us"
-    )
-    # the 500 Hz controller has 2000 us per cycle; a shared 2-core machine may be slow, so the bound is loose
-    assert t_write < 50e-6 and t_latest < 50e-6 and t_since < 50e-6
