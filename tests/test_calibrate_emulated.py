@@ -21,7 +21,7 @@ pytestmark = [
 
 
 def test_gravity_calibration_on_the_emulated_robot():
-    from powersteer.devices.reader import open_wrist
+    from powersteer.devices.factory import open_wrist
     from powersteer.devices.ur import URRobot
     from powersteer.emulators.system_process import EmulatedSystemProcess, system_ports
     from powersteer.emulators.ur import free_loopback_host

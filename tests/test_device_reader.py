@@ -10,8 +10,8 @@ import pytest
 import device_helpers
 from powersteer.config import Config, DevicesConfig
 from powersteer.devices.errors import DeviceError
+from powersteer.devices.factory import open_probe, open_wrist
 from powersteer.devices.loadcell import LoadCellReader
-from powersteer.devices.reader import open_probe, open_wrist
 from powersteer.devices.robotiq import RobotiqSerialReader, RobotiqTcpReader
 from powersteer.devices.variense import VarienseReader
 from powersteer.emulators.pty import PtyPort

@@ -77,7 +77,7 @@ class _World:
 
         self._close: list[Any] = []
         if args.robot:
-            from powersteer.devices.reader import open_wrist
+            from powersteer.devices.factory import open_wrist
             from powersteer.devices.ur import URRobot
 
             robot = URRobot(args.robot, cfg)

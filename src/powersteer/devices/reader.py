@@ -22,8 +22,8 @@ Each problem is logged as a warning (logger ``powersteer.devices``) once per epi
 meets the same problem again does not repeat it (``last_error`` and ``stats.errors`` still follow every
 occurrence); once the link delivers samples again, the next problem is a new episode and logged again.
 
-:func:`open_wrist` and :func:`open_probe` turn a command-line spec (``robotiq-tcp:HOST[:PORT]``,
-``robotiq-serial:DEV``, ``variense:DEV``, ``loadcell:DEV``, ``none``) into an (unstarted) reader.
+The readers for a command-line spec (``robotiq-tcp:HOST[:PORT]``, ``variense:DEV``, ...) are built by
+:func:`powersteer.devices.factory.open_wrist` / :func:`~powersteer.devices.factory.open_probe`.
 """
 
 from __future__ import annotations
@@ -43,9 +43,7 @@ from powersteer.devices.errors import DeviceError
 from powersteer.devices.statetable import StateTable
 from powersteer.protocols._stream import StreamDecoder
 
-__all__ = [
-    "ReaderStats", "SensorReader", "SerialReader", "open_wrist", "open_probe", "WRIST_SPECS", "PROBE_SPECS"
-]
+__all__ = ["ReaderStats", "SensorReader", "SerialReader"]
 
 log = logging.getLogger("powersteer.devices")
 
@@ -498,106 +496,16 @@ class SerialReader(SensorReader[S]):
             ser.close()
 
 
-# --------------------------------------------------------------------------------------------
-# Command-line specs
-# --------------------------------------------------------------------------------------------
-WRIST_SPECS = (
-    "robotiq-tcp:HOST[:PORT] (the Robotiq stream through the UR controller; PORT defaults to "
-    "devices.robotiq_stream_port, an IPv6 HOST goes in brackets)",
-    "robotiq-serial:DEV (the sensor on RS-485/USB, e.g. robotiq-serial:/dev/ttyUSB0)",
-)
-PROBE_SPECS = (
-    "variense:DEV (the FSE103, e.g. variense:/dev/ttyACM0; 'variense' alone uses devices.variense_port)",
-    "loadcell:DEV (the Arduino load cell, e.g. loadcell:/dev/ttyACM1)",
-    "none (no probe sensor)",
-)
+# until every caller imports them from powersteer.devices.factory (hardware.py still names this module)
+_MOVED_TO_FACTORY = frozenset({"open_wrist", "open_probe", "WRIST_SPECS", "PROBE_SPECS"})
 
 
-def _devices(cfg: Any) -> DevicesConfig:
-    if cfg is None:
-        return DevicesConfig()
-    if isinstance(cfg, DevicesConfig):
-        return cfg
-    dev = getattr(cfg, "devices", None)
-    if isinstance(dev, DevicesConfig):
-        return dev
-    raise ValueError(f"expected a powersteer Config (or its .devices), got {type(cfg).__name__}")
+def __getattr__(name: str) -> Any:
+    """``open_wrist``, ``open_probe`` and their spec lists live in :mod:`powersteer.devices.factory`; a caller
+    still naming ``powersteer.devices.reader`` gets them from there, on first use (this module imports none
+    of its subclasses)."""
+    if name in _MOVED_TO_FACTORY:
+        import importlib
 
-
-def _bad(kind: str, spec: str, why: str, accepted: tuple[str, ...]) -> ValueError:
-    lines = "\n  ".join(accepted)
-    return ValueError(f"bad {kind} sensor spec {spec!r}: {why}. Accepted forms:\n  {lines}")
-
-
-def _host_port(rest: str, default_port: int, spec: str) -> tuple[str, int]:
-    if rest.startswith("["):
-        end = rest.find("]")
-        if end == -1:
-            raise _bad("wrist", spec, "an IPv6 address in brackets needs the closing ']'", WRIST_SPECS)
-        host, tail = rest[1:end], rest[end + 1 :]
-        if tail and not tail.startswith(":"):
-            raise _bad("wrist", spec, f"unexpected {tail!r} after the address", WRIST_SPECS)
-        has_port, port_text = bool(tail), tail[1:]
-    elif rest.count(":") > 1:
-        raise _bad("wrist", spec, "an IPv6 address must be written in brackets, e.g. [fe80::1]:63351",
-                   WRIST_SPECS)
-    else:
-        host, sep, port_text = rest.partition(":")
-        has_port = bool(sep)
-    if not host:
-        raise _bad("wrist", spec, "the host is missing", WRIST_SPECS)
-    if not has_port:
-        return host, default_port
-    if not port_text.isdigit() or not 1 <= int(port_text) <= 65535:
-        raise _bad("wrist", spec, f"port {port_text!r} is not a number in 1..65535", WRIST_SPECS)
-    return host, int(port_text)
-
-
-def open_wrist(spec: str, cfg: Any = None) -> SensorReader:
-    """A wrist-sensor reader (not started) for ``robotiq-tcp:HOST[:PORT]`` or ``robotiq-serial:DEV``.
-
-    ``cfg`` is the :class:`~powersteer.config.Config` (or its ``devices`` section); ports, baud and the
-    reader's timing come from it. A bad spec raises ValueError listing the accepted forms.
-    """
-    dev = _devices(cfg)
-    if not isinstance(spec, str):
-        raise _bad("wrist", repr(spec), "a spec is a string", WRIST_SPECS)
-    kind, sep, rest = spec.strip().partition(":")
-    if kind == "robotiq-tcp":
-        if not rest:
-            raise _bad("wrist", spec, "the host is missing", WRIST_SPECS)
-        host, port = _host_port(rest, dev.robotiq_stream_port, spec)
-        from powersteer.devices.robotiq import RobotiqTcpReader
-
-        return RobotiqTcpReader(host, port, dev.robotiq_command_port, devices=dev)
-    if kind == "robotiq-serial":
-        if not rest:
-            raise _bad("wrist", spec, "the serial device is missing", WRIST_SPECS)
-        from powersteer.devices.robotiq import RobotiqSerialReader
-
-        return RobotiqSerialReader(rest, dev.robotiq_serial_baud, devices=dev)
-    raise _bad("wrist", spec, f"unknown sensor {kind!r}", WRIST_SPECS)
-
-
-def open_probe(spec: str, cfg: Any = None) -> SensorReader | None:
-    """A probe-sensor reader (not started) for ``variense:DEV`` or ``loadcell:DEV``; ``None`` for ``none``."""
-    dev = _devices(cfg)
-    if not isinstance(spec, str):
-        raise _bad("probe", repr(spec), "a spec is a string", PROBE_SPECS)
-    s = spec.strip()
-    if s == "none":
-        return None
-    kind, sep, rest = s.partition(":")
-    if kind == "variense":
-        if sep and not rest:
-            raise _bad("probe", spec, "the serial device is missing", PROBE_SPECS)
-        from powersteer.devices.variense import VarienseReader
-
-        return VarienseReader(rest or dev.variense_port, dev.variense_baud, dev.variense_layout, devices=dev)
-    if kind == "loadcell":
-        if not rest:
-            raise _bad("probe", spec, "the serial device is missing", PROBE_SPECS)
-        from powersteer.devices.loadcell import LoadCellReader
-
-        return LoadCellReader(rest, dev.loadcell_baud, devices=dev)
-    raise _bad("probe", spec, f"unknown sensor {kind!r}", PROBE_SPECS)
+        return getattr(importlib.import_module("powersteer.devices.factory"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
