@@ -1,5 +1,9 @@
 """The ``powersteer`` command. Each subcommand lives in ``powersteer.commands.<name>``."""
 
+# The arrow points one way: this module imports the command modules; they never import it (their shared
+# arguments are in powersteer.commands._args). A command named in COMMANDS whose module is missing is an
+# error, not a silently absent subcommand.
+
 from __future__ import annotations
 
 import argparse
@@ -12,30 +16,25 @@ from powersteer.config import ConfigError
 COMMANDS = ("config_cmd", "demo", "sim", "run", "emulate", "calibrate", "collect", "bench", "tune", "figures", "faults")
 
 
-def add_config_args(p: argparse.ArgumentParser) -> None:
-    """``--config FILE`` and repeated ``--set dotted.key=value``: accepted by every command."""
-    p.add_argument("--config", metavar="FILE", help="TOML configuration file")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        metavar="KEY=VALUE",
-        action="append",
-        default=[],
-        help="override one key, e.g. --set law.kind=sigmoid (repeatable)",
-    )
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="powersteer", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     for name in COMMANDS:
+        module = f"powersteer.commands.{name}"
         try:
-            mod = importlib.import_module(f"powersteer.commands.{name}")
+            mod = importlib.import_module(module)
         except ModuleNotFoundError as exc:
-            if exc.name == f"powersteer.commands.{name}":
-                continue  # not built yet
+            if exc.name == module:
+                raise ImportError(
+                    f"powersteer: the command module {module} named in powersteer.cli.COMMANDS is missing; "
+                    f"reinstall the package (make setup) or remove {name!r} from COMMANDS"
+                ) from None
             raise
-        mod.register(sub)
+        register = getattr(mod, "register", None)
+        if not callable(register):
+            raise ImportError(f"powersteer: {module} has no register(subparsers) function; every command "
+                              "module defines one (see powersteer.commands)")
+        register(sub)
     return parser
 
 

@@ -10,7 +10,7 @@ from powersteer.config import load_config
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from powersteer.cli import add_config_args
+    from powersteer.commands._args import add_config_args
 
     p = sub.add_parser("bench", help="compare filters x laws on the digital twin (table, CSV, plots)")
     p.add_argument("--quick", action="store_true",

@@ -16,7 +16,7 @@ from powersteer.config import Config, load_config
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from powersteer.cli import add_config_args
+    from powersteer.commands._args import add_config_args
 
     p = sub.add_parser("calibrate", help="sensor bias and tool-gravity identification (SPEC §3.1, §3.3)")
     csub = p.add_subparsers(dest="what", required=True)

@@ -18,7 +18,7 @@ from powersteer.config import load_config
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from powersteer.cli import add_config_args
+    from powersteer.commands._args import add_config_args
 
     p = sub.add_parser("collect", help="record calibration data")
     what = p.add_subparsers(dest="what", required=True)

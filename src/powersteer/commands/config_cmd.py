@@ -8,7 +8,7 @@ from powersteer.config import dump_toml, load_config
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from powersteer.cli import add_config_args
+    from powersteer.commands._args import add_config_args
 
     p = sub.add_parser("config", help="print or validate the configuration")
     csub = p.add_subparsers(dest="action", required=True)

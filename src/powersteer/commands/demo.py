@@ -6,7 +6,7 @@ import argparse
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from powersteer.cli import add_config_args
+    from powersteer.commands._args import add_config_args
     from powersteer.commands.sim import add_sim_args, run
 
     p = sub.add_parser("demo", help="run the ~30 s tour (static, circles, stroke, release, scan) on the twin")

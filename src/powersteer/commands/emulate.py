@@ -13,7 +13,7 @@ from powersteer.config import load_config
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from powersteer.cli import add_config_args
+    from powersteer.commands._args import add_config_args
     from powersteer.emulators.system import PROBE_KINDS, WRIST_KINDS
     from powersteer.twin.scenarios import SCENARIOS
 

@@ -12,7 +12,7 @@ from powersteer.config import load_config
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from powersteer.cli import add_config_args
+    from powersteer.commands._args import add_config_args
 
     p = sub.add_parser("faults", help="inject every fault, measure detection, stop, peaks and the log",
                        description="Run the fault matrix: every fault on the twin (circles, palpation) and the "

@@ -8,7 +8,7 @@ from powersteer.config import load_config
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from powersteer.cli import add_config_args
+    from powersteer.commands._args import add_config_args
 
     p = sub.add_parser("figures", help="reproduce the seed's Figs. 18-21 on the twin")
     p.add_argument("--out", default="docs/figures", metavar="DIR", help="output folder (default docs/figures)")

@@ -14,7 +14,7 @@ PROBE_HELP = "variense:DEV | loadcell:DEV | none (default: variense on devices.v
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from powersteer.cli import add_config_args
+    from powersteer.commands._args import add_config_args
 
     p = sub.add_parser("run", help="guide the probe on the real robot (or the emulated one)",
                        description="Connect to the robot and the sensors, check them, move to the home pose "

@@ -12,7 +12,7 @@ from powersteer.config import load_config
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from powersteer.cli import add_config_args
+    from powersteer.commands._args import add_config_args
 
     p = sub.add_parser("sim", help="run a scenario on the digital twin (MuJoCo)")
     add_sim_args(p)
@@ -68,7 +68,8 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def print_summary(summary: dict, stream: Any = sys.stdout) -> None:
+def print_summary(summary: dict, stream: Any = None) -> None:
+    stream = sys.stdout if stream is None else stream  # looked up per call: sys.stdout may be replaced
     rows = [("scenario", summary["scenario"]), ("sim seconds", summary["sim_seconds"]),
             ("wall seconds", summary["wall_seconds"]), ("real-time factor", summary["realtime_factor"]),
             ("control rate (Hz)", summary["control_rate_hz"]),
@@ -87,8 +88,9 @@ def print_summary(summary: dict, stream: Any = sys.stdout) -> None:
           + (", snapshot.png" if str(summary.get("snapshot", "")).endswith(".png") else "") + ")", file=stream)
 
 
-def print_segments(segments: list, stream: Any = sys.stdout) -> None:
+def print_segments(segments: list, stream: Any = None) -> None:
     """The per-segment figures of a multi-segment scenario (the tour), with the bench's targets they meet."""
+    stream = sys.stdout if stream is None else stream
     if len(segments) < 2:
         return
     rows = []

@@ -17,7 +17,7 @@ CHANNEL_HELP = {
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from powersteer.cli import add_config_args
+    from powersteer.commands._args import add_config_args
 
     p = sub.add_parser("tune", help="tune the Kalman filter from a log, or search parameters on the twin")
     tsub = p.add_subparsers(dest="tune_command", required=True)
