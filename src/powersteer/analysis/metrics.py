@@ -21,6 +21,7 @@ from scipy import signal as sps
 from scipy.spatial.transform import Rotation
 
 from powersteer.config import AnalysisConfig, Config
+from powersteer.record import TOPIC_COMMAND, TOPIC_ROBOT_STATE, TOPIC_TRUTH, TOPIC_WRIST_RAW
 
 __all__ = [
     "NoiseStats",
@@ -749,10 +750,10 @@ def summarize(
         return tb if tb is not None and len(tb) >= 2 else None
 
     cmd, state, truth, wrist = (
-        table("/control/command"),
-        table("/robot/state"),
-        table("/truth"),
-        table("/wrist/raw"),
+        table(TOPIC_COMMAND),
+        table(TOPIC_ROBOT_STATE),
+        table(TOPIC_TRUTH),
+        table(TOPIC_WRIST_RAW),
     )
 
     # -- robot motion --------------------------------------------------------------------------
@@ -995,7 +996,7 @@ def segment_summary(log_tables: Mapping[str, Any], *, config: Config | AnalysisC
     is about carries ``targets``: {figure: {"target": text, "met": bool}} — static noise reduction, circles
     lag, lift-offs in a scan or palpation. (The coast target is for a 5 N release; the tour's release is
     faster, so its coast is shown with its release speed, not judged.)"""
-    truth = log_tables.get("/truth")
+    truth = log_tables.get(TOPIC_TRUTH)
     if truth is None or len(truth) < 2 or "segment" not in truth:
         return []
     t = np.asarray(truth.t, float)

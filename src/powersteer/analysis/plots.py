@@ -16,6 +16,7 @@ from matplotlib.figure import Figure
 from scipy.spatial.transform import Rotation
 
 from powersteer.config import Config
+from powersteer.record import TOPIC_COMMAND, TOPIC_ROBOT_STATE, TOPIC_TRUTH, TOPIC_WRIST_RAW
 
 __all__ = ["plot_forces", "plot_velocity", "plot_contact_force"]
 
@@ -61,17 +62,17 @@ def plot_forces(tables: Mapping[str, Any], path: str | Path, config: Config | No
     rebias, SPEC §3.1); it still holds gravity changes and the probe's reaction when in contact.
     """
     cfg = config if config is not None else Config()
-    cmd = _need(tables, "/control/command", "plot_forces")
+    cmd = _need(tables, TOPIC_COMMAND, "plot_forces")
     t0 = _t0(tables)
     fig = Figure(figsize=(10, 7.5), layout="constrained")
     axes = fig.subplots(3, 1, sharex=True)
-    raw = tables.get("/wrist/raw")
+    raw = tables.get(TOPIC_WRIST_RAW)
     raw_base = None
     if raw is not None and len(raw):
         base_R_sensor = Rotation.from_euler("ZYX", cfg.frames.wrist_zyx_rad).as_matrix()
         f = np.asarray(raw["wrench_sensor"], float)[:, :3] @ base_R_sensor.T
         raw_base = f - f[: cfg.bias.samples].mean(axis=0)
-    truth = tables.get("/truth")
+    truth = tables.get(TOPIC_TRUTH)
     for j, ax in enumerate(axes):
         if raw_base is not None:
             ax.plot(raw.t - t0, raw_base[:, j], color="0.65", lw=0.6, label="raw, rebiased (base frame)")
@@ -101,8 +102,8 @@ def plot_forces(tables: Mapping[str, Any], path: str | Path, config: Config | No
 
 def plot_velocity(tables: Mapping[str, Any], path: str | Path) -> Figure:
     """Commanded vs measured TCP linear velocity per base axis, and the speed |v| in mm/s."""
-    cmd = _need(tables, "/control/command", "plot_velocity")
-    st = _need(tables, "/robot/state", "plot_velocity")
+    cmd = _need(tables, TOPIC_COMMAND, "plot_velocity")
+    st = _need(tables, TOPIC_ROBOT_STATE, "plot_velocity")
     t0 = _t0(tables)
     fig = Figure(figsize=(10, 6.5), layout="constrained")
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
@@ -128,7 +129,7 @@ def plot_contact_force(tables: Mapping[str, Any], path: str | Path, config: Conf
     """Probe contact force |F_probe| (filtered, and true in the twin) with the contact and lift-off
     thresholds (``analysis.contact_force_n`` / ``lift_off_force_n``); shaded where the fixture is on."""
     cfg = config if config is not None else Config()
-    cmd = _need(tables, "/control/command", "plot_contact_force")
+    cmd = _need(tables, TOPIC_COMMAND, "plot_contact_force")
     t0 = _t0(tables)
     fig = Figure(figsize=(10, 4.5), layout="constrained")
     ax = fig.subplots(1, 1)
@@ -140,7 +141,7 @@ def plot_contact_force(tables: Mapping[str, Any], path: str | Path, config: Conf
         lw=1.2,
         label="|F probe| filtered",
     )
-    truth = tables.get("/truth")
+    truth = tables.get(TOPIC_TRUTH)
     if truth is not None and len(truth) and "probe_force_base" in truth:
         ax.plot(
             truth.t - t0,
