@@ -113,11 +113,6 @@ def _load(path: str | Path) -> tuple[MisoNetworkCorrection | LinearHysteresisCor
         raise ValueError(f"{p}: unreadable probe-correction file ({exc})") from None
 
 
-def correction_meta(path: str | Path) -> dict[str, Any]:
-    with np.load(Path(path), allow_pickle=False) as z:
-        return json.loads(str(z["meta"]))
-
-
 def probe_filter_measurement_std(cfg: Config, corr: Any) -> tuple[float, float, float]:
     """The probe filter's measurement noise (base frame, N) for readings corrected by ``corr``.
 
