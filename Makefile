@@ -22,8 +22,10 @@ $(STAMP): requirements.lock pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/powersteer demo
 
-# CPU-bound tests on both cores, then the real-time emulator tests one at a time (tests/conftest.py)
+# the import contracts first (pyproject.toml [tool.importlinter], ~2 s), then the CPU-bound tests on both cores,
+# then the real-time emulator tests one at a time (tests/conftest.py)
 test: $(STAMP)
+	$(VENV)/bin/lint-imports --no-cache
 	$(PY) -m pytest -q -n 2 -p no:cacheprovider -m "not realtime"
 	$(PY) -m pytest -q -p no:cacheprovider -m realtime
 
