@@ -178,3 +178,22 @@ def test_stop_is_prompt_and_idempotent(pty):
     rd.stop()
     rd.stop()
     assert time.monotonic() - t0 < 0.5 and not rd.running and not rd.connected
+
+
+def test_the_reader_module_does_not_import_its_subclasses():
+    """The factories live in devices/factory.py; devices.reader forwards their old names lazily, on first use."""
+    import subprocess
+    import sys
+
+    code = ("import sys, powersteer.devices.reader as r\n"
+            "subs = ('robotiq', 'variense', 'loadcell', 'factory')\n"
+            "print(sorted(m for m in subs if 'powersteer.devices.' + m in sys.modules))\n"
+            "from powersteer.devices.reader import open_wrist\n"
+            "from powersteer.devices import factory\n"
+            "print(open_wrist is factory.open_wrist, r.PROBE_SPECS is factory.PROBE_SPECS)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True).stdout
+    assert out.split("\n")[:2] == ["[]", "True True"]
+    with pytest.raises(AttributeError, match="has no attribute 'open_nothing'"):
+        from powersteer.devices import reader
+
+        reader.open_nothing  # noqa: B018
