@@ -34,12 +34,15 @@ def link(hub):
 def test_handshake_is_jam_then_start_stream_write_and_stop_jams(hub):
     with reader_on(RobotiqSerialEmulator(hub), open_reader) as (emu, rd):
         jam = bytes([0xFF]) * FAST.robotiq_jam_bytes
+        # function-3 reads of the serial number (510, 4 registers), the production year (514, 1) and the
+        # firmware version (500, 3), CRCs as the Modbus routine gives them, before the start write
+        reads = bytes.fromhex("09 03 01 FE 00 04 25 4D  09 03 02 02 00 01 25 3A  09 03 01 F4 00 03 44 8D")
         start = bytes.fromhex("09 10 01 9A 00 01 02 02 00 CD CA")
-        assert bytes(emu.received) == jam + start
+        assert bytes(emu.received) == jam + reads + start
         assert emu.start_requests == 1 and emu.streaming
         rd.stop()
-        wait_until(lambda: len(emu.received) >= 2 * len(jam) + len(start))
-        assert bytes(emu.received) == jam + start + jam
+        wait_until(lambda: len(emu.received) >= 2 * len(jam) + len(reads) + len(start))
+        assert bytes(emu.received) == jam + reads + start + jam
         assert not emu.streaming and emu.jams == 1
         # the echo before the stream was recognised, not counted as garbage
         assert rd.stats.bytes_discarded == 0 and rd.stats.frames_bad == 0

@@ -1245,6 +1245,23 @@ class DevicesConfig(Section):
     robotiq_jam_settle_s: float = F(
         0.1, "pause after the 0xFF jam before flushing and writing the start command (assumed)", ge=0.0
     )
+    robotiq_info_timeout_s: float = F(
+        0.4, "wait for each reply to the Modbus reads of the serial number, production year and firmware version "
+        "at start (ros-industrial/robotiq rq_sensor_com.cpp waits up to 100 x 4 ms for a function-3 reply)", gt=0.0
+    )
+    robotiq_emulator_serial_number: str = F(
+        "EMU-0001", "serial number the Robotiq serial emulator reports in registers 510-513, in the form "
+        "rq_sensor_com.cpp prints ('%c%c%c-%.4lu'); 'EMU' marks an emulated sensor (assumed)",
+        pattern=r"^[!-~]{3}-\d{4,10}$",
+    )
+    robotiq_emulator_production_year: int = F(
+        2020, "production year the Robotiq serial emulator reports in register 514 (assumed)", ge=0, le=65535
+    )
+    robotiq_emulator_firmware_version: str = F(
+        "FTS-3.0.2", "firmware version the Robotiq serial emulator reports in registers 500-502, in the form "
+        "rq_sensor_com.cpp prints ('%c%c%c-%u.%u.%u'; its sensor detection wants an 'F' first; the version "
+        "number is assumed)", pattern=r"^[!-~]{3}-\d{1,3}\.\d{1,3}\.\d{1,3}$",
+    )
     reader_silence_timeout_s: float = F(
         1.0, "no frame for this long = a dropout: report it and reconnect (DESIGN.md's example message says "
         "2.0 s; 1.0 s is 100 wrist periods and reports within 2 s)", gt=0.0,

@@ -3,8 +3,12 @@
 * :class:`RobotiqTcpReader` reads the ASCII stream the Robotiq URCap serves on the UR controller (TCP 63351)
   and zeroes through its command port (``SET ZRO`` on TCP 63350).
 * :class:`RobotiqSerialReader` talks to the sensor directly on RS-485/USB: it stops any running stream with
-  the 0xFF jam, writes 0x0200 to holding register 410 (Modbus RTU function 16, slave 9), checks the echo and
-  decodes the 16-byte stream frames; it sends the jam again when it closes.
+  the 0xFF jam, reads the sensor's serial number, production year and firmware version (Modbus RTU function
+  3, slave 9; once, on the first connection), writes 0x0200 to holding register 410 (function 16), checks the
+  echo and decodes the 16-byte stream frames; it sends the jam again when it closes.
+
+Both expose :attr:`device_info` (``serial_number``, ``production_year``, ``firmware_version``, each ``None``
+when not known, and ``unavailable``: why, per missing item) and :meth:`device_info_text` for messages.
 
 Both publish :class:`~powersteer.core.types.WrenchSample` ``[Fx, Fy, Fz, Mx, My, Mz]`` in N and N·m in the
 sensor frame, stamped on arrival with ``time.monotonic()``.
@@ -12,6 +16,7 @@ sensor frame, stamped on arrival with ``time.monotonic()``.
 
 from __future__ import annotations
 
+import logging
 import socket
 import time
 
@@ -23,7 +28,29 @@ from powersteer.devices.errors import DeviceError
 from powersteer.devices.reader import SensorReader, SerialReader
 from powersteer.protocols import robotiq as rq
 
-__all__ = ["RobotiqTcpReader", "RobotiqSerialReader"]
+log = logging.getLogger("powersteer.devices")
+
+__all__ = ["RobotiqTcpReader", "RobotiqSerialReader", "describe_device_info"]
+
+_INFO_ITEMS = (("serial_number", "serial number"), ("production_year", "production year"),
+               ("firmware_version", "firmware"))
+
+
+def _no_info(reason: str) -> dict:
+    return {key: None for key, _ in _INFO_ITEMS} | {"unavailable": {key: reason for key, _ in _INFO_ITEMS}}
+
+
+def describe_device_info(info: dict | None) -> str:
+    """One line for the operator: ``serial number EMU-0001, production year 2020, firmware FTS-3.0.2``, with
+    ``serial number: unavailable (reason)`` for an item the sensor did not give."""
+    if info is None:
+        return "serial number: unavailable (not read yet: the sensor has not connected)"
+    parts = []
+    missing = info.get("unavailable", {})
+    for key, label in _INFO_ITEMS:
+        v = info.get(key)
+        parts.append(f"{label} {v}" if v is not None else f"{label}: unavailable ({missing.get(key, 'not read')})")
+    return ", ".join(parts)
 
 
 def _check_port(port: int, what: str) -> int:
@@ -62,6 +89,14 @@ class RobotiqTcpReader(SensorReader[WrenchSample]):
         self.cmd_port = _check_port(cmd_port, "cmd_port")
         super().__init__(f"{host}:{port}", devices)
         self._sock: socket.socket | None = None
+
+    @property
+    def device_info(self) -> dict:
+        """Nothing to read: the URCap's stream carries only the wrench (see :class:`RobotiqSerialReader`)."""
+        return _no_info("the Robotiq URCap's TCP stream carries no identity registers")
+
+    def device_info_text(self) -> str:
+        return describe_device_info(self.device_info)
 
     def _make_decoder(self) -> rq.AsciiStreamDecoder:
         return rq.AsciiStreamDecoder(allow_nan=True)
@@ -120,6 +155,13 @@ class RobotiqSerialReader(SerialReader[WrenchSample]):
     ``devices.robotiq_slave_id``; the echo must arrive within ``devices.robotiq_echo_timeout_s``. On close the
     jam is sent again.
 
+    On the first open that gets that far, before the start write, the reader reads (function 3) the serial
+    number (registers 510-513), the production year (514) and the firmware version (500-502), as
+    ros-industrial/robotiq's driver does, each reply awaited ``devices.robotiq_info_timeout_s``: the result is
+    :attr:`device_info` (logged once). A sensor that does not answer (no reply: the remaining reads are
+    skipped) or answers with a Modbus exception still streams; the missing items say why in
+    ``device_info["unavailable"]``.
+
     :meth:`zero` is a **software** zero: the manual extract and the ROS driver give no zero register (the ROS
     driver's zero copies the current reading into an offset), so the reader does the same: the next frame's
     counts become the offset subtracted from every later frame (:attr:`zero_offset`, :meth:`clear_zero`).
@@ -144,6 +186,7 @@ class RobotiqSerialReader(SerialReader[WrenchSample]):
         self.slave_id = sid
         self._offset: tuple[int, ...] = (0,) * 6
         self._zero_wanted = False
+        self._device_info: dict | None = None
 
     @property
     def hint(self) -> str:  # type: ignore[override]
@@ -161,6 +204,9 @@ class RobotiqSerialReader(SerialReader[WrenchSample]):
         if cfg.robotiq_jam_settle_s > 0:
             time.sleep(cfg.robotiq_jam_settle_s)
         ser.reset_input_buffer()
+        if self._device_info is None:
+            self._device_info = self._read_device_info()
+            log.info("%s on %s: %s", self.kind, self.device, describe_device_info(self._device_info))
         self._write(rq.start_stream_request(self.slave_id))
         expected = rq.start_stream_reply(self.slave_id)
         exc_head = bytes([self.slave_id, 0x90])
@@ -187,6 +233,57 @@ class RobotiqSerialReader(SerialReader[WrenchSample]):
                     f"{cfg.robotiq_echo_timeout_s:.1f} s on {self.device} "
                     f"(got {len(buf)} bytes{': ' + got if buf else ''}); {self.hint}"
                 )
+            buf += ser.read(max(ser.in_waiting, 1))
+
+    @property
+    def device_info(self) -> dict | None:
+        """What the sensor said about itself at the first connection (see the class docstring); ``None``
+        before that connection."""
+        info = self._device_info
+        return None if info is None else info | {"unavailable": dict(info["unavailable"])}
+
+    def device_info_text(self) -> str:
+        return describe_device_info(self._device_info)
+
+    def _read_device_info(self) -> dict:
+        """Function-3 reads of the identity registers (in the reader thread, the stream stopped)."""
+        info: dict = {key: None for key, _ in _INFO_ITEMS} | {"unavailable": {}}
+        reads = (
+            ("serial_number", rq.SERIAL_NUMBER_REGISTER, rq.SERIAL_NUMBER_REGISTERS, rq.decode_serial_number),
+            ("production_year", rq.PRODUCTION_YEAR_REGISTER, 1, lambda regs: int(regs[0])),
+            ("firmware_version", rq.FIRMWARE_REGISTER, rq.FIRMWARE_REGISTERS, rq.decode_firmware_version),
+        )
+        for i, (key, start, count, decode) in enumerate(reads):
+            try:
+                info[key] = decode(self._read_registers(start, count))
+            except rq.ModbusExceptionReply as exc:
+                name = rq.EXCEPTION_NAMES.get(exc.code, "unknown exception")
+                info["unavailable"][key] = (f"the sensor answered the read of register {start} with Modbus "
+                                            f"exception {exc.code}, {name}")
+            except ValueError as exc:  # a reply that passed its CRC but does not fit the request
+                info["unavailable"][key] = f"the reply to the read of register {start} was malformed: {exc}"
+            except TimeoutError as exc:  # an older firmware or another device: do not wait for each item
+                for later, *_ in reads[i:]:
+                    info["unavailable"][later] = str(exc)
+                break
+        return info
+
+    def _read_registers(self, start: int, count: int) -> tuple[int, ...]:
+        """Function 3 of ``count`` registers from ``start``: the registers, or ModbusExceptionReply, or
+        TimeoutError when no valid reply came within ``devices.robotiq_info_timeout_s``."""
+        ser = self._ser
+        timeout = self.cfg.robotiq_info_timeout_s
+        self._write(rq.encode_read_holding_registers(self.slave_id, start, count))
+        buf = bytearray()
+        deadline = time.monotonic() + timeout
+        while True:
+            found = rq.find_reply(buf, self.slave_id, 0x03)
+            if found is not None:
+                return rq.decode_read_holding_registers_reply(bytes(buf[found[0] : found[1]]), self.slave_id,
+                                                              count)
+            if time.monotonic() >= deadline:
+                raise TimeoutError(f"no reply to a Modbus read of register {start} (slave {self.slave_id}) in "
+                                   f"{timeout:.1f} s (devices.robotiq_info_timeout_s)")
             buf += ser.read(max(ser.in_waiting, 1))
 
     def _close(self) -> None:

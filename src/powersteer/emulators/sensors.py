@@ -5,7 +5,8 @@ the real wire format, so the sample rate on the wire is the twin's (wrist 100 Hz
 
 * :class:`RobotiqTcpEmulator`: the Robotiq URCap's ASCII stream on TCP (63351) to every client, and the
   command port (63350), where ``SET ZRO`` zeroes the twin's wrist sensor;
-* :class:`RobotiqSerialEmulator`: the sensor's Modbus RTU link on a pseudo-terminal: it answers the
+* :class:`RobotiqSerialEmulator`: the sensor's Modbus RTU link on a pseudo-terminal: it answers function-3
+  reads of its registers (wrench, accelerometer, firmware, serial number, production year) and the
   start-stream write (register 410 = 0x0200) with the echo, then streams 16-byte frames until a 0xFF jam;
 * :class:`VarienseEmulator`: the FSE103 on a pseudo-terminal, ``layout="public"`` (20-byte) or ``"seed"``
   (18-byte) frames; ``z`` zeroes the twin's probe sensor, ``f``/``r`` select force/raw frames;
@@ -480,13 +481,34 @@ class _PtyEmulator(SensorEmulator):
 
 
 class RobotiqSerialEmulator(_PtyEmulator):
-    """The FT-150/300 on RS-485/USB (Modbus RTU, slave ``slave_id``).
+    """The FT-150/300 on RS-485/USB (Modbus RTU, slave ``slave_id``; protocols.md §2.2).
 
-    Idle until a valid function-16 write of 0x0200 to register 410 arrives; then it sends the 8-byte echo and
-    streams 16-byte frames. Any 0xFF byte while streaming stops the stream (the manual sends about 50 over
-    0.5 s; how many the sensor needs is not documented, so one is enough here). Other valid function-16
-    writes are echoed and ignored; anything else is ignored. Values beyond the int16 range are clipped, as
-    a saturated sensor reports them. ``set_nan`` is refused: int16 counts cannot carry a NaN.
+    **Modbus mode** (at power-up and after a stream stop). The emulator frames requests as a slave does:
+    a frame of a standard function (1-6: 8 bytes; 15, 16: 9 + byte count) is checked by its CRC; a bad CRC
+    or a frame for another slave id (or the broadcast id 0) gets no answer at all. When a partial frame
+    meets a pause of ``_rx_loop``'s read timeout (the RTU inter-frame silence, generously), its first byte
+    is dropped and the scan resumes, so a frame lost on the line cannot hide the next one. For this slave:
+
+    * function 3 (read holding registers) answers the registers below; exception 3 (illegal data value) for
+      a count of 0 or above 125, exception 2 (illegal data address) when any register of the range is not
+      one of them;
+    * function 16 (write multiple registers) is echoed; writing 0x0200 to register 410 starts the stream;
+      other writes change nothing;
+    * the other standard functions get exception 1 (illegal function).
+
+    Registers: 180-185 the wrench of the twin's newest wrist sample in the stream's counts (Fx, Fy, Fz in
+    1/100 N, Mx, My, Mz in 1/1000 N·m; values beyond int16 clipped, as a saturated sensor reports them);
+    190-192 the accelerometer in 1/1000 g: the specific force at the sensor in the sensor frame, quasi-static
+    (gravity only: the arm's own acceleration is left out; the axes are assumed to be the sensor's);
+    500-502 the firmware version, 510-513 the serial number and 514 the production year, encoded as
+    ros-industrial/robotiq ``rq_sensor_com.cpp`` decodes them (defaults: ``devices.robotiq_emulator_*``).
+    ``identity_registers=False`` plays a sensor without 500-514 (they answer exception 2).
+
+    **Stream mode** (after the start write's echo): 16-byte frames at the twin's wrist rate; no Modbus
+    request is answered. Any 0xFF byte stops the stream (the manual sends about 50 over 0.5 s; how many the
+    sensor needs is not documented, so one is enough here) and the sensor is back in Modbus mode.
+    ``set_nan`` is refused: int16 counts cannot carry a NaN. Fault hooks (mute, freeze, ...) act on the
+    stream only; registers 180-185 always read the newest sample.
     """
 
     sensor = "wrist"
@@ -494,13 +516,37 @@ class RobotiqSerialEmulator(_PtyEmulator):
     _garbage_exclude = frozenset(rq.STREAM_HEADER[:1])
 
     def __init__(self, hub: TwinHub, slave_id: int = rq.MODBUS_SLAVE_ID, link_path: str | None = None,
-                 seed: int = 0) -> None:
+                 seed: int = 0, *, serial_number: str | None = None, production_year: int | None = None,
+                 firmware_version: str | None = None, identity_registers: bool = True) -> None:
         super().__init__(hub, link_path, seed)
+        dc = hub.twin.cfg.devices
+        serial_number = dc.robotiq_emulator_serial_number if serial_number is None else serial_number
+        production_year = dc.robotiq_emulator_production_year if production_year is None else production_year
+        firmware_version = dc.robotiq_emulator_firmware_version if firmware_version is None else firmware_version
+        if isinstance(production_year, bool) or not isinstance(production_year, int) \
+                or not 0 <= production_year <= 0xFFFF:
+            raise ValueError(f"robotiq-serial emulator: production_year must be 0..65535 (one register), "
+                             f"got {production_year!r}")
+        try:
+            identity = (
+                dict(enumerate(rq.encode_firmware_version(firmware_version), rq.FIRMWARE_REGISTER))
+                | dict(enumerate(rq.encode_serial_number(serial_number), rq.SERIAL_NUMBER_REGISTER))
+                | {rq.PRODUCTION_YEAR_REGISTER: production_year}
+            )
+        except ValueError as exc:
+            raise ValueError(f"robotiq-serial emulator: {exc}") from None
+        self._identity: dict[int, int] = identity if identity_registers else {}
+        self.serial_number = serial_number
+        self.production_year = production_year
+        self.firmware_version = firmware_version
         self.slave_id = slave_id
         self.streaming = False
         self.start_requests = 0
         self.jams = 0
+        self.reads_answered = 0
+        self.exceptions_sent = 0
         self._rx = bytearray()
+        self._newest: tuple | None = None  # the newest sample's (clipped) wrench, for registers 180-185
 
     def _ready(self) -> bool:
         return self.streaming
@@ -509,7 +555,20 @@ class RobotiqSerialEmulator(_PtyEmulator):
         self.streaming = False
         self._rx.clear()
 
+    def _rx_loop(self) -> None:
+        while not self._stop.is_set():
+            data = self.port.read(0.1)
+            if data:
+                self.received += data
+            try:
+                self._parse(data, silence=not data)
+            except Exception:  # noqa: BLE001 - keep serving
+                pass
+
     def _on_bytes(self, data: bytes) -> None:
+        self._parse(data, silence=False)
+
+    def _parse(self, data: bytes, silence: bool) -> None:
         buf = self._rx
         buf += data
         while buf:
@@ -519,31 +578,78 @@ class RobotiqSerialEmulator(_PtyEmulator):
                 self.streaming = False
                 del buf[0]
                 continue
-            if buf[0] != self.slave_id:
+            if self.streaming:  # in stream mode only the 0xFF train is heard
                 del buf[0]
                 continue
-            if len(buf) < 2:
-                return
-            if buf[1] != 0x10:
-                del buf[0]
+            size = rq.request_size(buf)
+            if size == 0 or (size is not None and len(buf) >= size and not rq.check_crc(bytes(buf[:size]))):
+                del buf[0]  # no frame starts here: resynchronise on the next byte
                 continue
-            if len(buf) < 7:
-                return
-            size = 9 + buf[6]
-            if len(buf) < size:
+            if size is None or len(buf) < size:
+                if silence:  # the frame was cut short on the line: it ends at the pause
+                    del buf[0]
+                    continue
                 return
             frame = bytes(buf[:size])
-            if not rq.check_crc(frame):
-                del buf[0]
-                continue
             del buf[:size]
+            if frame[0] == self.slave_id:
+                self._serve(frame)
+
+    def _serve(self, frame: bytes) -> None:
+        sid, fc = frame[0], frame[1]
+        if fc == 0x03:
+            _, start, count = rq.decode_read_holding_registers_request(frame)
+            if not 1 <= count <= rq.MAX_READ_REGISTERS:
+                self._exception(fc, rq.ILLEGAL_DATA_VALUE)
+                return
+            regs = self._registers(start, count)
+            if regs is None:
+                self._exception(fc, rq.ILLEGAL_DATA_ADDRESS)
+                return
+            self.port.write(rq.encode_read_holding_registers_reply(sid, regs))
+            self.reads_answered += 1
+        elif fc == 0x10:
             start = int.from_bytes(frame[2:4], "big")
             count = int.from_bytes(frame[4:6], "big")
-            self.port.write(rq.encode_write_registers_reply(self.slave_id, start, count))
+            self.port.write(rq.encode_write_registers_reply(sid, start, count))
             value = int.from_bytes(frame[7:9], "big")
             if start == rq.STREAM_START_REGISTER and count == 1 and value == rq.STREAM_START_VALUE:
                 self.start_requests += 1
                 self.streaming = True
+        else:
+            self._exception(fc, rq.ILLEGAL_FUNCTION)
+
+    def _exception(self, fc: int, code: int) -> None:
+        self.port.write(rq.encode_exception_reply(self.slave_id, fc, code))
+        self.exceptions_sent += 1
+
+    def _registers(self, start: int, count: int) -> list[int] | None:
+        """The register values of ``start .. start + count - 1``; ``None`` if any of them does not exist."""
+        addrs = range(start, start + count)
+        table: dict[int, int] = dict(self._identity)
+        w0, a0 = rq.WRENCH_REGISTER, rq.ACCELEROMETER_REGISTER
+        if any(w0 <= a < w0 + 6 for a in addrs):
+            table |= dict(enumerate(self._wrench_counts(), w0))
+        if any(a0 <= a < a0 + 3 for a in addrs):
+            table |= dict(enumerate(self._accel_counts(), a0))
+        if not all(a in table for a in addrs):
+            return None
+        return [table[a] for a in addrs]
+
+    def _wrench_counts(self) -> tuple[int, ...]:
+        w = self._newest
+        return (0,) * 6 if w is None else rq.wrench_counts(w)
+
+    def _accel_counts(self) -> tuple[int, ...]:
+        tw = self.hub.twin
+
+        def specific_force_sensor():
+            R = tw.data.site_xmat[tw.world.site_wrist].reshape(3, 3)
+            return R.T @ -tw.model.opt.gravity  # at rest an accelerometer reads +1 g upwards
+
+        f = self.hub.call(specific_force_sensor)
+        lim = 32767
+        return tuple(max(-lim - 1, min(lim, round(float(v) / rq.STANDARD_GRAVITY * rq.ACCEL_SCALE))) for v in f)
 
     def set_nan(self, on: bool) -> None:
         raise ValueError(
@@ -560,7 +666,9 @@ class RobotiqSerialEmulator(_PtyEmulator):
         w = [float(v) for v in sample.wrench_sensor]
         lim_f, lim_t = 32767 / rq.FORCE_SCALE, 32767 / rq.TORQUE_SCALE
         lo_f, lo_t = -32768 / rq.FORCE_SCALE, -32768 / rq.TORQUE_SCALE
-        return tuple(min(max(v, lo_f), lim_f) for v in w[:3]) + tuple(min(max(v, lo_t), lim_t) for v in w[3:])
+        v = tuple(min(max(v, lo_f), lim_f) for v in w[:3]) + tuple(min(max(v, lo_t), lim_t) for v in w[3:])
+        self._newest = v
+        return v
 
     def _encode(self, values: tuple, sample: Any, bad_crc: bool) -> bytes:
         frame = rq.encode_rtu_frame(values)

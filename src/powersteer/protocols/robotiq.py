@@ -15,7 +15,9 @@ Two links (see the project's protocol notes, section 2):
     19200 8N1, slave 9. Writing 0x0200 to holding register 410 (function 16) starts a stream of 16-byte
     frames ``20 4E`` + six little-endian int16 (Fx, Fy, Fz in 1/100 N; Mx, My, Mz in 1/1000 N·m) + a
     Modbus CRC-16 over the first 14 bytes (low byte first). A series of 0xFF bytes (about 50 over 0.5 s)
-    stops the stream.
+    stops the stream. Outside the stream the sensor answers function 3 (read holding registers): 180-185
+    the wrench in the stream's counts, 190-192 the accelerometer (1/1000 g), 500-502 the firmware version,
+    510-513 the serial number, 514 the production year; exception replies for anything else.
 """
 
 from __future__ import annotations
@@ -50,6 +52,33 @@ __all__ = [
     "encode_write_registers_reply",
     "decode_write_registers_reply",
     "encode_read_holding_registers",
+    "encode_read_holding_registers_reply",
+    "decode_read_holding_registers_request",
+    "decode_read_holding_registers_reply",
+    "encode_exception_reply",
+    "request_size",
+    "find_reply",
+    "ModbusExceptionReply",
+    "EXCEPTION_NAMES",
+    "ILLEGAL_FUNCTION",
+    "ILLEGAL_DATA_ADDRESS",
+    "ILLEGAL_DATA_VALUE",
+    "MAX_READ_REGISTERS",
+    "WRENCH_REGISTER",
+    "ACCELEROMETER_REGISTER",
+    "ACCEL_SCALE",
+    "STANDARD_GRAVITY",
+    "FIRMWARE_REGISTER",
+    "FIRMWARE_REGISTERS",
+    "SERIAL_NUMBER_REGISTER",
+    "SERIAL_NUMBER_REGISTERS",
+    "PRODUCTION_YEAR_REGISTER",
+    "wrench_counts",
+    "signed16",
+    "encode_serial_number",
+    "decode_serial_number",
+    "encode_firmware_version",
+    "decode_firmware_version",
     "start_stream_request",
     "start_stream_reply",
     "jam_signal",
@@ -263,6 +292,234 @@ def encode_read_holding_registers(slave: int, start: int, count: int) -> bytes:
     if not 1 <= count <= 125:
         raise ValueError(f"function 3 reads 1..125 registers, got {count}")
     return append_crc(struct.pack(">BBHH", slave, _FC_READ_HOLDING, _u16(start, "register"), count))
+
+
+# Function 3 (read holding registers) and exception replies, per the Modbus application protocol:
+# request  [slave, 03, start_hi, start_lo, count_hi, count_lo, crc_lo, crc_hi]
+# reply    [slave, 03, 2*count, registers big-endian..., crc_lo, crc_hi]
+# exception [slave, function | 0x80, code, crc_lo, crc_hi]
+ILLEGAL_FUNCTION = 1
+ILLEGAL_DATA_ADDRESS = 2
+ILLEGAL_DATA_VALUE = 3
+EXCEPTION_NAMES = {
+    ILLEGAL_FUNCTION: "illegal function",
+    ILLEGAL_DATA_ADDRESS: "illegal data address",
+    ILLEGAL_DATA_VALUE: "illegal data value",
+    4: "slave device failure",
+    6: "slave device busy",
+}
+MAX_READ_REGISTERS = 125  # the Modbus limit of one function-3 read
+
+# Holding registers of the FT-150/300 (protocols.md §2.2; the identity registers and their decoding as
+# ros-industrial/robotiq rq_sensor_com.cpp reads them)
+WRENCH_REGISTER = 180  # 180..185: Fx, Fy, Fz in 1/100 N, Mx, My, Mz in 1/1000 N·m, int16
+ACCELEROMETER_REGISTER = 190  # 190..192: accelerometer in 1/1000 g, int16
+ACCEL_SCALE = 1000.0  # counts per g
+STANDARD_GRAVITY = 9.80665  # m/s² per g (the unit's definition)
+FIRMWARE_REGISTER = 500  # 500..502: 3 characters and 3 version numbers, one byte each
+FIRMWARE_REGISTERS = 3
+SERIAL_NUMBER_REGISTER = 510  # 510..513: 3 characters, then a 32-bit number (low word in 512)
+SERIAL_NUMBER_REGISTERS = 4
+PRODUCTION_YEAR_REGISTER = 514  # the year as an unsigned number
+
+# request lengths of the standard functions: 1-6 are fixed 8-byte frames; 15 and 16 carry a byte count
+_FIXED_REQUEST = frozenset((1, 2, 3, 4, 5, 6))
+_COUNTED_REQUEST = frozenset((15, 16))
+
+
+class ModbusExceptionReply(ValueError):
+    """The slave answered a request with a Modbus exception (``code``: 2 = illegal data address, ...)."""
+
+    def __init__(self, slave: int, function: int, code: int) -> None:
+        self.slave = slave
+        self.function = function
+        self.code = code
+        name = EXCEPTION_NAMES.get(code, "unknown exception")
+        super().__init__(f"slave {slave} answered function {function} with Modbus exception {code} ({name})")
+
+
+def _register(v: int) -> int:
+    """A register's 16 bits from a signed (int16) or unsigned (uint16) value."""
+    if not -0x8000 <= v <= 0xFFFF:
+        raise ValueError(f"register value {v} does not fit 16 bits")
+    return v & 0xFFFF
+
+
+def signed16(reg: int) -> int:
+    """A register's 16 bits read as int16 (the wrench and accelerometer registers are signed)."""
+    reg = _u16(reg, "register value")
+    return reg - 0x10000 if reg & 0x8000 else reg
+
+
+def encode_read_holding_registers_reply(slave: int, values: Sequence[int]) -> bytes:
+    """The slave's reply to function 3: slave, 0x03, byte count, the registers big-endian, CRC.
+
+    ``values`` are register contents, unsigned (0..65535) or signed (-32768..-1 are sent as two's complement).
+    """
+    if not 1 <= len(values) <= MAX_READ_REGISTERS:
+        raise ValueError(f"function 3 returns 1..{MAX_READ_REGISTERS} registers, got {len(values)}")
+    body = struct.pack(">BBB", slave, _FC_READ_HOLDING, 2 * len(values))
+    body += struct.pack(f">{len(values)}H", *(_register(int(v)) for v in values))
+    return append_crc(body)
+
+
+def encode_exception_reply(slave: int, function: int, code: int) -> bytes:
+    """An exception reply: slave, function | 0x80, code, CRC (5 bytes)."""
+    if not 1 <= function <= 0x7F:
+        raise ValueError(f"Modbus function code {function} must be 1..127")
+    if not 1 <= code <= 0xFF:
+        raise ValueError(f"Modbus exception code {code} must be 1..255")
+    return append_crc(bytes((slave, function | 0x80, code)))
+
+
+def decode_read_holding_registers_request(frame: bytes) -> tuple[int, int, int]:
+    """(slave, start, count) of an 8-byte function-3 request; ValueError on a bad length, function or CRC.
+
+    ``count`` is returned as sent (also 0 or above 125: the slave answers those with exception 3).
+    """
+    if len(frame) != 8:
+        raise ValueError(f"a Modbus read request is 8 bytes, got {len(frame)}")
+    if not check_crc(frame):
+        raise ValueError(f"Modbus read request {bytes(frame).hex(' ')} has a bad CRC")
+    slave, fc, start, count = struct.unpack(">BBHH", frame[:6])
+    if fc != _FC_READ_HOLDING:
+        raise ValueError(f"Modbus request function 0x{fc:02x}, expected 0x03 (read holding registers)")
+    return slave, start, count
+
+
+def decode_read_holding_registers_reply(frame: bytes, slave: int, count: int) -> tuple[int, ...]:
+    """The ``count`` registers (unsigned) of a function-3 reply from ``slave``.
+
+    Raises :class:`ModbusExceptionReply` for an exception reply, ValueError for a bad CRC, length, slave
+    or function.
+    """
+    frame = bytes(frame)
+    if len(frame) < 5:
+        raise ValueError(f"a Modbus reply has at least 5 bytes, got {len(frame)}")
+    if not check_crc(frame):
+        raise ValueError(f"Modbus reply {frame.hex(' ')} has a bad CRC")
+    if frame[0] != slave:
+        raise ValueError(f"Modbus reply from slave {frame[0]}, expected slave {slave}")
+    if frame[1] == _FC_READ_HOLDING | 0x80 and len(frame) == 5:
+        raise ModbusExceptionReply(slave, _FC_READ_HOLDING, frame[2])
+    if frame[1] != _FC_READ_HOLDING:
+        raise ValueError(f"Modbus reply function 0x{frame[1]:02x}, expected 0x03 (or the exception 0x83)")
+    if frame[2] != 2 * count or len(frame) != 5 + 2 * count:
+        raise ValueError(
+            f"Modbus read reply carries {frame[2]} data bytes in a {len(frame)}-byte frame; {count} registers "
+            f"need {2 * count} bytes in {5 + 2 * count}"
+        )
+    return struct.unpack(f">{count}H", frame[3:-2])
+
+
+def request_size(buf: bytes | bytearray) -> int | None:
+    """The length of the request frame that starts ``buf`` (slave, function, ...), as a slave frames it.
+
+    ``None``: more bytes are needed to tell; ``0``: not a standard function whose length is known (1-6, 15,
+    16), so the first byte cannot start a request the slave can check.
+    """
+    if len(buf) < 2:
+        return None
+    fc = buf[1]
+    if fc in _FIXED_REQUEST:
+        return 8
+    if fc in _COUNTED_REQUEST:
+        return None if len(buf) < 7 else 9 + buf[6]
+    return 0
+
+
+def _reply_size(buf: bytes | bytearray, i: int, function: int) -> int | None:
+    fc = buf[i + 1]
+    if fc == function | 0x80:
+        return 5
+    if fc != function:
+        return 0
+    if function == _FC_READ_HOLDING:
+        return None if len(buf) < i + 3 else 5 + buf[i + 2]
+    if function == _FC_WRITE_MULTIPLE:
+        return 8
+    return 0
+
+
+def find_reply(buf: bytes | bytearray, slave: int, function: int) -> tuple[int, int] | None:
+    """``(start, end)`` of the first complete, CRC-valid reply (normal or exception) of ``slave`` to
+    ``function`` (3 or 16) in ``buf``; ``None`` when there is none yet (bytes before it are whatever the
+    line carried)."""
+    n = len(buf)
+    i = 0
+    while i + 1 < n:
+        if buf[i] == slave:
+            size = _reply_size(buf, i, function)
+            if size and i + size <= n and check_crc(bytes(buf[i : i + size])):
+                return i, i + size
+        i += 1
+    return None
+
+
+def wrench_counts(wrench: Sequence[float]) -> tuple[int, ...]:
+    """The six int16 counts the sensor reports for ``wrench`` (registers 180-185 and the stream frame):
+    forces in 1/100 N, torques in 1/1000 N·m, rounded to nearest; ValueError outside the int16 range."""
+    return _counts(wrench)
+
+
+def _text_bytes(text: str, n: int, what: str) -> bytes:
+    b = text.encode("ascii", "replace")
+    if len(b) != n or not all(0x20 < c < 0x7F for c in b):
+        raise ValueError(f"{what}: {text!r} must start with {n} printable ASCII characters (no spaces)")
+    return b
+
+
+def encode_serial_number(serial: str) -> tuple[int, int, int, int]:
+    """Registers 510-513 for a serial number written ``ABC-NNNN`` (how rq_sensor_com.cpp prints it:
+    3 characters, '-', a number of at least 4 digits that fits 32 bits and is not 0).
+
+    510 = 'A' << 8 | 'B', 511 = 'C' << 8 (its low byte is not read), 512 = the number's low word, 513 its
+    high word.
+    """
+    head, sep, digits = str(serial).partition("-")
+    b = _text_bytes(head, 3, "serial number")
+    if not sep or not digits.isdigit() or len(digits) < 4 or f"{int(digits):04d}" != digits:
+        raise ValueError(
+            f"serial number {serial!r} must read ABC-NNNN: 3 characters, '-', at least 4 digits "
+            "(no leading zeros beyond 4 digits), e.g. EMU-0001"
+        )
+    n = int(digits)
+    if not 1 <= n <= 0xFFFFFFFF:
+        raise ValueError(f"serial number {serial!r}: the number must be 1..4294967295 (32 bits, 0 is 'unknown')")
+    return (b[0] << 8 | b[1], b[2] << 8, n & 0xFFFF, n >> 16)
+
+
+def decode_serial_number(regs: Sequence[int]) -> str:
+    """The serial number in registers 510-513 as rq_sensor_com.cpp prints it (``"UNKNOWN"`` for number 0)."""
+    if len(regs) != SERIAL_NUMBER_REGISTERS:
+        raise ValueError(f"the serial number is {SERIAL_NUMBER_REGISTERS} registers, got {len(regs)}")
+    r = [_u16(int(v), "register value") for v in regs]
+    n = r[3] << 16 | r[2]
+    if n == 0:
+        return "UNKNOWN"
+    head = bytes((r[0] >> 8, r[0] & 0xFF, r[1] >> 8)).decode("latin-1")
+    return f"{head}-{n:04d}"
+
+
+def encode_firmware_version(version: str) -> tuple[int, int, int]:
+    """Registers 500-502 for a firmware version written ``ABC-x.y.z`` (3 characters, then 3 numbers 0..255),
+    one byte each: 500 = 'A','B'; 501 = 'C', x; 502 = y, z."""
+    head, sep, rest = str(version).partition("-")
+    b = _text_bytes(head, 3, "firmware version")
+    parts = rest.split(".")
+    if not sep or len(parts) != 3 or not all(p.isdigit() and int(p) <= 255 and str(int(p)) == p for p in parts):
+        raise ValueError(f"firmware version {version!r} must read ABC-x.y.z with x, y, z in 0..255, e.g. FTS-3.0.2")
+    x, y, z = (int(p) for p in parts)
+    return (b[0] << 8 | b[1], b[2] << 8 | x, y << 8 | z)
+
+
+def decode_firmware_version(regs: Sequence[int]) -> str:
+    """The firmware version in registers 500-502 as rq_sensor_com.cpp prints it (``"%c%c%c-%u.%u.%u"``)."""
+    if len(regs) != FIRMWARE_REGISTERS:
+        raise ValueError(f"the firmware version is {FIRMWARE_REGISTERS} registers, got {len(regs)}")
+    r = [_u16(int(v), "register value") for v in regs]
+    head = bytes((r[0] >> 8, r[0] & 0xFF, r[1] >> 8)).decode("latin-1")
+    return f"{head}-{r[1] & 0xFF}.{r[2] >> 8}.{r[2] & 0xFF}"
 
 
 def start_stream_request(slave: int = MODBUS_SLAVE_ID) -> bytes:
