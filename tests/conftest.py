@@ -20,6 +20,7 @@ REALTIME_FILES = frozenset(
         "test_emulate_cli.py",
         "test_emulator_ur.py",
         "test_emulator_sensors.py",
+        "test_emulator_robotiq_modbus.py",
         "test_device_ur.py",
         "test_device_robotiq_tcp.py",
         "test_device_robotiq_serial.py",
