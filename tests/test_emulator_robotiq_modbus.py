@@ -276,3 +276,23 @@ def test_tcp_reader_has_no_identity_to_read():
     info = RobotiqTcpReader("127.0.0.1").device_info
     assert info["serial_number"] is None
     assert "carries no identity registers" in info["unavailable"]["serial_number"]
+
+
+# ----------------------------------------------------------------------------- a run reports it
+def test_a_run_on_the_serial_sensor_reports_its_serial_number(tmp_path):
+    pytest.importorskip("rtde_control")
+    from powersteer.record import read_metadata
+    from test_run_helpers import bench, make_config, session
+
+    cfg = make_config()
+    out = tmp_path / "run"
+    with bench(cfg, "static", 0, wrist="robotiq-serial") as emu:
+        s = session(cfg, emu, out, seconds=1.0)
+        s.run()  # its exit code is not the point here: on a loaded machine the robot's watchdog may end it
+    said = "wrist sensor: serial number EMU-0001, production year 2020, firmware FTS-3.0.2"
+    i = next(k for k, m in enumerate(s.messages) if m.startswith("wrist sensor ok: "))
+    assert s.messages[i + 1] == said, "\n".join(s.messages)
+    info = {"serial_number": "EMU-0001", "production_year": 2020, "firmware_version": "FTS-3.0.2",
+            "unavailable": {}}
+    assert s.summary["sensors"]["wrist"]["device_info"] == info
+    assert read_metadata(out / "log.mcap")["device_info"]["wrist"] == info

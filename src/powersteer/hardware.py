@@ -569,6 +569,8 @@ class RunSession:
                     f"sensor's output rate, or set sensors.{role}_rate_hz to what it really sends"
                     + (f" (last problem: {r.last_error})" if r.last_error else ""))
             self.say(f"{role} sensor ok: {rate:.0f} Hz")
+            if hasattr(r, "device_info_text"):  # the sensor's identity (Robotiq serial: read at start)
+                self.say(f"{role} sensor: {r.device_info_text()}")
         # -- the log and the controller (built before the robot connects: its watchdog runs from then on)
         self._check_stop()
         from powersteer.record import Recorder
@@ -578,6 +580,7 @@ class RunSession:
         self.recorder = Recorder(self.out / "log.mcap", metadata={
             "scenario": self.label, "world": "hardware", "robot": self.host, "wrist": self.wrist_spec,
             "probe": self.probe_spec, "dry_run": self.dry_run, "config_toml": dump_toml(cfg),
+            "device_info": {role: getattr(r, "device_info", None) for role, _, r, _ in readers},
         }, config=cfg.record)
         # -- the robot. From its connection on, its RTDE watchdog runs (devices.ur_watchdog_min_hz: 0.1 s without a
         # command or kick stops the control script): the set-up's objects go out of the garbage collector's walks
@@ -1099,7 +1102,7 @@ def _reader_stats(r: Any, rate_hz: float | None, rate_over: str) -> dict[str, An
     s = r.stats
     return {"address": r.address, "samples": s.samples, "frames_bad": s.frames_bad, "reconnects": s.reconnects,
             "errors": s.errors, "rate_hz": None if rate_hz is None else round(rate_hz, 3), "rate_over": rate_over,
-            "last_error": r.last_error}
+            "last_error": r.last_error, "device_info": getattr(r, "device_info", None)}
 
 
 def _dashboard_modes(host: str, cfg: Config) -> tuple[str, str] | None:

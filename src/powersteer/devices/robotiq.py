@@ -45,8 +45,11 @@ def describe_device_info(info: dict | None) -> str:
     ``serial number: unavailable (reason)`` for an item the sensor did not give."""
     if info is None:
         return "serial number: unavailable (not read yet: the sensor has not connected)"
-    parts = []
     missing = info.get("unavailable", {})
+    reasons = {missing.get(key) for key, _ in _INFO_ITEMS}
+    if len(reasons) == 1 and None not in reasons:  # nothing read, for one reason: say it once
+        return f"serial number: unavailable ({reasons.pop()})"
+    parts = []
     for key, label in _INFO_ITEMS:
         v = info.get(key)
         parts.append(f"{label} {v}" if v is not None else f"{label}: unavailable ({missing.get(key, 'not read')})")
