@@ -52,6 +52,7 @@ __all__ = [
 ]
 
 _HISTORY = 8192  # frames kept in ``history`` (bookkeeping for tests, not a device parameter)
+_RX_PAUSE_S = 0.1  # a serial emulator's longest wait for the driver's bytes; a pause this long ends a frame
 
 
 class Sent(NamedTuple):
@@ -465,16 +466,21 @@ class _PtyEmulator(SensorEmulator):
 
     def _rx_loop(self) -> None:
         while not self._stop.is_set():
-            data = self.port.read(0.1)
-            if data:
-                self.received += data
-                try:
+            data = self.port.read(_RX_PAUSE_S)
+            try:
+                if data:
+                    self.received += data
                     self._on_bytes(data)
-                except Exception:  # noqa: BLE001 - keep serving
-                    pass
+                else:
+                    self._on_silence()
+            except Exception:  # noqa: BLE001 - keep serving
+                pass
 
     def _on_bytes(self, data: bytes) -> None:
         pass
+
+    def _on_silence(self) -> None:
+        """Nothing arrived for ``_RX_PAUSE_S``."""
 
     def _send(self, data: bytes) -> None:
         self.port.write(data)
@@ -486,8 +492,8 @@ class RobotiqSerialEmulator(_PtyEmulator):
     **Modbus mode** (at power-up and after a stream stop). The emulator frames requests as a slave does:
     a frame of a standard function (1-6: 8 bytes; 15, 16: 9 + byte count) is checked by its CRC; a bad CRC
     or a frame for another slave id (or the broadcast id 0) gets no answer at all. When a partial frame
-    meets a pause of ``_rx_loop``'s read timeout (the RTU inter-frame silence, generously), its first byte
-    is dropped and the scan resumes, so a frame lost on the line cannot hide the next one. For this slave:
+    meets a pause of ``_RX_PAUSE_S`` (0.1 s: the RTU inter-frame silence, generously), its first byte is
+    dropped and the scan resumes, so a frame cut short on the line cannot hide the next one. For this slave:
 
     * function 3 (read holding registers) answers the registers below; exception 3 (illegal data value) for
       a count of 0 or above 125, exception 2 (illegal data address) when any register of the range is not
@@ -555,18 +561,11 @@ class RobotiqSerialEmulator(_PtyEmulator):
         self.streaming = False
         self._rx.clear()
 
-    def _rx_loop(self) -> None:
-        while not self._stop.is_set():
-            data = self.port.read(0.1)
-            if data:
-                self.received += data
-            try:
-                self._parse(data, silence=not data)
-            except Exception:  # noqa: BLE001 - keep serving
-                pass
-
     def _on_bytes(self, data: bytes) -> None:
         self._parse(data, silence=False)
+
+    def _on_silence(self) -> None:
+        self._parse(b"", silence=True)
 
     def _parse(self, data: bytes, silence: bool) -> None:
         buf = self._rx
@@ -606,22 +605,28 @@ class RobotiqSerialEmulator(_PtyEmulator):
             if regs is None:
                 self._exception(fc, rq.ILLEGAL_DATA_ADDRESS)
                 return
+            self.reads_answered += 1  # counted first: a client that has the reply sees the count
             self.port.write(rq.encode_read_holding_registers_reply(sid, regs))
-            self.reads_answered += 1
         elif fc == 0x10:
             start = int.from_bytes(frame[2:4], "big")
             count = int.from_bytes(frame[4:6], "big")
-            self.port.write(rq.encode_write_registers_reply(sid, start, count))
             value = int.from_bytes(frame[7:9], "big")
+            echo = rq.encode_write_registers_reply(sid, start, count)
             if start == rq.STREAM_START_REGISTER and count == 1 and value == rq.STREAM_START_VALUE:
-                self.start_requests += 1
-                self.streaming = True
+                # under the stream thread's lock: no frame can go out before the echo, and a client that
+                # has the echo sees the stream mode
+                with self._fault_lock:
+                    self.start_requests += 1
+                    self.streaming = True
+                    self.port.write(echo)
+            else:
+                self.port.write(echo)
         else:
             self._exception(fc, rq.ILLEGAL_FUNCTION)
 
     def _exception(self, fc: int, code: int) -> None:
-        self.port.write(rq.encode_exception_reply(self.slave_id, fc, code))
         self.exceptions_sent += 1
+        self.port.write(rq.encode_exception_reply(self.slave_id, fc, code))
 
     def _registers(self, start: int, count: int) -> list[int] | None:
         """The register values of ``start .. start + count - 1``; ``None`` if any of them does not exist."""
