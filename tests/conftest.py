@@ -19,6 +19,7 @@ REALTIME_FILES = frozenset(
         "test_run_startup.py",
         "test_emulate_cli.py",
         "test_emulator_ur.py",
+        "test_emulator_ur_rtde_guide.py",
         "test_emulator_sensors.py",
         "test_device_ur.py",
         "test_device_robotiq_tcp.py",

@@ -125,14 +125,21 @@ def test_rtde_version_recipes_not_found_and_ids(local_emu):
 
 
 @pytest.mark.parametrize("local_emu", ["e-series", "cb3"], indirect=True)
-def test_rtde_stream_rate_is_capped(local_emu):
-    """Asking for 1000 Hz streams at 500 Hz (e-Series) / 125 Hz (CB3) in controller time."""
+def test_rtde_stream_rate_max_and_over_max(local_emu):
+    """Asking for more than 500 Hz (e-Series) / 125 Hz (CB3) is refused (recipe id 0, the types listed, START
+    refused); the maximum itself streams every cycle in controller time, 10 Hz every floor(max / 10) cycles."""
     cap = 500.0 if local_emu.generation == "e-series" else 125.0
     c = RawRtde(local_emu.host)
     try:
         c.request(rtde.encode_request_protocol_version(2), T.REQUEST_PROTOCOL_VERSION)
-        rid, types = rtde.decode_setup_reply(c.request(rtde.encode_setup_outputs(["timestamp"], 1000.0),
+        for over in (1000.0, cap + 1.0):
+            rid, types = rtde.decode_setup_reply(c.request(rtde.encode_setup_outputs(["timestamp"], over),
+                                                           T.CONTROL_PACKAGE_SETUP_OUTPUTS).payload)
+            assert (rid, types) == (0, ["DOUBLE"])
+        assert not rtde.decode_accepted(c.request(rtde.encode_start(), T.CONTROL_PACKAGE_START).payload)
+        rid, types = rtde.decode_setup_reply(c.request(rtde.encode_setup_outputs(["timestamp"], cap),
                                                        T.CONTROL_PACKAGE_SETUP_OUTPUTS).payload)
+        assert rid == 1
         rec = rtde.Recipe(rid, ["timestamp"], types)
         assert rtde.decode_accepted(c.request(rtde.encode_start(), T.CONTROL_PACKAGE_START).payload)
         stamps = []

@@ -238,7 +238,16 @@ def probe_controller(host: str, cfg: Config, timeout_s: float) -> tuple[int, int
         pkt = _rtde_exchange(s, dec, rtde.encode_get_urcontrol_version(), T.GET_URCONTROL_VERSION,
                              host, p, timeout_s, "RTDE controller-version reply")
         version = rtde.decode_urcontrol_version(pkt.payload)
-        rate = _RTDE_RATE[cfg.robot.generation]
+        # the generation decides the output rate asked for below (a controller refuses a rate above its maximum)
+        major = version[0]
+        gen = cfg.robot.generation
+        if (gen == "e-series") != (major >= 5):
+            actual = "e-Series" if major >= 5 else "CB3"
+            raise DeviceError(
+                f"ur: the controller at {host} reports URControl {'.'.join(map(str, version))} ({actual}), but "
+                f"robot.generation is {gen!r}; set robot.generation = \"{'e-series' if major >= 5 else 'cb3'}\""
+            )
+        rate = _RTDE_RATE[gen]
         pkt = _rtde_exchange(s, dec, rtde.encode_setup_outputs(["timestamp"], rate),
                              T.CONTROL_PACKAGE_SETUP_OUTPUTS, host, p, timeout_s, "RTDE output-setup reply")
         rid, types = rtde.decode_setup_reply(pkt.payload)
@@ -257,14 +266,6 @@ def probe_controller(host: str, cfg: Config, timeout_s: float) -> tuple[int, int
     p = dc.ur_realtime_port
     with _connect(host, p, timeout_s, "script (real-time)"):
         pass
-    major = version[0]
-    gen = cfg.robot.generation
-    if (gen == "e-series") != (major >= 5):
-        actual = "e-Series" if major >= 5 else "CB3"
-        raise DeviceError(
-            f"ur: the controller at {host} reports URControl {'.'.join(map(str, version))} ({actual}), but "
-            f"robot.generation is {gen!r}; set robot.generation = \"{'e-series' if major >= 5 else 'cb3'}\""
-        )
     return version
 
 

@@ -185,6 +185,9 @@ OUTPUT_FIELDS: dict[str, str] = {
     "tool_output_voltage": "INT32",
     "tool_output_current": "DOUBLE",
     "tool_temperature": "DOUBLE",
+    "tool_output_mode": "UINT8",  # this and the next two: 5.2.0 (RTDE guide outputs table)
+    "tool_digital_output0_mode": "UINT8",
+    "tool_digital_output1_mode": "UINT8",
     "tcp_force_scalar": "DOUBLE",
     "output_bit_registers0_to_31": "UINT32",
     "output_bit_registers32_to_63": "UINT32",

@@ -6,12 +6,17 @@ address, so that the *unmodified* clients of a real robot (ur_rtde's ``RTDERecei
 
 * **RTDE, TCP 30004** (protocol v2; v1 requests are answered in the v1 layout). ``'v'`` reports URControl
   5.x (e-Series) or 3.x (CB3). Output recipes are answered by field name with the real types
-  (:data:`powersteer.protocols.rtde.OUTPUT_FIELDS`; ``NOT_FOUND`` for unknown names, ``ft_raw_wrench`` only
-  on e-Series) and streamed after ``'S'`` at the negotiated frequency, capped at 500 Hz (e-Series) / 125 Hz
-  (CB3), every ``floor(cycle_rate / frequency)`` controller cycles (RTDE guide). Input recipes are numbered
-  1, 2, 3, ... per connection in arrival order (a refused one gets 0 and does not use a number); a register
-  owned by another connection (or listed in ``fieldbus_registers``) is ``IN_USE``. Input packages are
-  applied to the emulated registers.
+  (:data:`powersteer.protocols.rtde.OUTPUT_FIELDS`; ``NOT_FOUND`` for unknown names; ``ft_raw_wrench`` and
+  the tool output modes only on e-Series) and streamed after ``'S'`` at the negotiated frequency, every
+  ``floor(cycle_rate / frequency)`` controller cycles (RTDE guide). A frequency outside 1 Hz .. the
+  controller's maximum (500 Hz e-Series, 125 Hz CB3; the guide: "must be between 1 and 125 Hz" on CB-Series,
+  "can go up to 500 Hz" on e-Series) is refused: recipe id 0 with the field types (the guide does not say
+  what a controller answers; see ``rtde_server``). ``'S'`` takes effect at the next controller cycle, which
+  sends its acknowledgement; packages then go out on the recipe's cycle boundaries counted from that cycle,
+  the first one full output period after the acknowledgement. Input recipes are numbered 1, 2, 3, ... per
+  connection in arrival order (a refused one gets 0 and does not use a number); a register owned by another
+  connection (or listed in ``fieldbus_registers``) is ``IN_USE``. Input packages are applied to the emulated
+  registers and tool output modes.
 * **Dashboard, TCP 29999**: banner, then one reply line per command (texts in
   :mod:`powersteer.protocols.dashboard`), with their effects (power, brakes, protective-stop unlock,
   play/stop/pause, load). ``safetystatus`` (5.4+) and ``is in remote control`` (5.6+) are not understood
@@ -22,13 +27,20 @@ address, so that the *unmodified* clients of a real robot (ur_rtde's ``RTDERecei
   (:class:`~powersteer.emulators.ur.script_server.RtdeControlScript`): the command code in
   ``input_int_register_0`` (+ the script's register offset), the ready (1) / done (2) handshake in
   ``output_int_register_0``, and for the commands the driver uses (speedL 10, speedStop 15, moveL 3, moveJ 1,
-  zeroFtSensor 8, setWatchdog 35, the watchdog kick 99, stopScript 255) the same effect on the twin's arm as
-  the script has on a robot. Other programs are recorded and not run.
+  zeroFtSensor 8, setWatchdog 35, getTCPOffset 40, the watchdog kick 99, stopScript 255) the same effect on
+  the twin's arm as the script has on a robot. Other programs are recorded and not run (the ports do not
+  parse URScript: ``set_tcp`` there, and ur_rtde's setTcp 29, leave the TCP unchanged, logged).
 
 What the twin does not model is reported as a zero of the right type (currents, voltages, temperatures,
-digital I/O). ``actual_TCP_force`` is the twin's wrist-sensor reading (the newest raw sample, so it has the
-sensor's rate, noise and bias) with the payload's weight removed (payload = the twin's tool mass and centre
-of mass, as an operator enters them in the installation), rotated into the base frame, torque taken about
+digital I/O). ``tcp_offset`` is the twin's TCP (the probe tip) in the flange frame, as a controller whose
+installation sets that TCP reports it, so ``actual_TCP_pose`` = forward kinematics of ``actual_q`` composed
+with ``tcp_offset``; it does not change (see ``script_server`` on ``set_tcp``). ``tool_output_mode`` and
+``tool_digital_output0/1_mode`` (e-Series) read back what RTDE inputs of the same names set (from
+digital outputs, sinking).
+
+``actual_TCP_force`` is the twin's wrist-sensor reading (the newest raw sample, so it has the sensor's rate,
+noise and bias) with the payload's weight removed (payload = the twin's tool mass and centre of mass, as an
+operator enters them in the installation), rotated into the base frame, torque taken about
 the TCP point, minus the offset ``zero_ftsensor()`` stored — the UR convention "generalized forces in the
 TCP, compensated for the payload". On a CB3 the real value is an estimate from joint currents (much worse,
 protocols.md §1.4); the emulator reports the same sensor-based value for both. ``ft_raw_wrench`` (e-Series)

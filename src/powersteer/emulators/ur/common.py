@@ -54,10 +54,12 @@ class ScriptCommand:
     SPEEDL = 10
     SERVOJ = 11
     SPEED_STOP = 15
+    SET_TCP = 29
     PROTECTIVE_STOP = 31
     STOPL = 33
     STOPJ = 34
     SET_WATCHDOG = 35
+    GET_TCP_OFFSET = 40
     WATCHDOG = 99
     STOP_SCRIPT = 255
 
@@ -90,8 +92,21 @@ _ZERO_BY_TYPE: dict[str, Any] = {
     "VECTOR6UINT32": (0,) * 6,
 }
 
-#: output fields that exist only on e-Series controllers (protocols.md §1.4: ft_raw_wrench 5.9+)
-_ESERIES_ONLY_OUTPUTS = frozenset({"ft_raw_wrench"})
+#: output fields that exist only on e-Series controllers (RTDE guide outputs table: the tool output modes
+#: 5.2.0, protocols.md §1.4: ft_raw_wrench 5.9+)
+_ESERIES_ONLY_OUTPUTS = frozenset(
+    {"ft_raw_wrench", "tool_output_mode", "tool_digital_output0_mode", "tool_digital_output1_mode"}
+)
+
+#: tool I/O modes (URScript set_tool_output_mode / set_tool_digital_output_mode; the RTDE inputs of the same
+#: names): output mode 0 = digital outputs, 1 = dual pin power; digital output mode 1 = sinking (NPN),
+#: 2 = sourcing (PNP), 3 = push/pull
+TOOL_OUTPUT_MODES = frozenset({0, 1})
+TOOL_DIGITAL_OUTPUT_MODES = frozenset({1, 2, 3})
+#: the modes the emulated controller starts with: digital outputs, both sinking (NPN) (assumed: PolyScope's
+#: installation default; a real controller reports what its installation sets)
+TOOL_OUTPUT_MODE_DEFAULT = 0
+TOOL_DIGITAL_OUTPUT_MODE_DEFAULT = 1
 
 _INT_IN = re.compile(r"^input_int_register_(\d+)$")
 _DOUBLE_IN = re.compile(r"^input_double_register_(\d+)$")

@@ -13,6 +13,7 @@ from collections import deque
 from collections.abc import Iterable
 from typing import Any
 
+import mujoco
 import numpy as np
 
 from powersteer.emulators.hub import TwinHub
@@ -26,6 +27,8 @@ from powersteer.emulators.ur.common import (
     _SS_PROTECTIVE_STOPPED,
     GENERATIONS,
     MAX_RTDE_HZ,
+    TOOL_DIGITAL_OUTPUT_MODE_DEFAULT,
+    TOOL_OUTPUT_MODE_DEFAULT,
     Conn,
     RobotMode,
     RuntimeState,
@@ -37,8 +40,25 @@ from powersteer.emulators.ur.dashboard_server import DashboardServer
 from powersteer.emulators.ur.rtde_server import RtdeServer
 from powersteer.emulators.ur.script_server import RtdeControlScript, ScriptServer
 from powersteer.protocols import rtde
+from powersteer.twin import Twin
 from powersteer.twin.robot import pose_from_site
 
+
+def flange_tcp_offset(twin: Twin) -> tuple[float, ...]:
+    """The pose of the twin's TCP site in its flange site (DH frame 6), as a UR TCP offset p[x, y, z, rx, ry, rz].
+
+    Read from the twin's model (forward kinematics on a scratch copy of its state; the tool is rigid, so any
+    joint angles give the same offset): with the default tool, the probe tip 0.2375 m along the flange z axis
+    (twin.tool.wrist_sensor_offset_m + twin.tool.tcp_pos_m), flange orientation.
+    """
+    m, w = twin.model, twin.world
+    d = mujoco.MjData(m)
+    d.qpos[:] = twin.data.qpos
+    mujoco.mj_kinematics(m, d)
+    R_f = d.site_xmat[w.site_flange].reshape(3, 3)
+    p = R_f.T @ (d.site_xpos[w.site_tcp] - d.site_xpos[w.site_flange])
+    R = R_f.T @ d.site_xmat[w.site_tcp].reshape(3, 3)
+    return tuple(pose_from_site(p, R.reshape(-1)).tolist())
 
 class UrEmulator:
     """See the module docstring.
@@ -86,6 +106,9 @@ class UrEmulator:
         tool = cfg.twin.tool
         self.payload_kg = tool.mass_kg
         self.payload_cog_sensor = np.asarray(tool.com_wrist_m, dtype=float)
+        #: the TCP as the installation configures it: the pose of the twin's TCP (the probe tip) in the flange
+        #: frame, p[x, y, z, rx, ry, rz] in m and rad (rotation vector); actual_TCP_pose = flange ∘ tcp_offset
+        self.tcp_offset = flange_tcp_offset(hub.twin)
 
         # controller state (guarded by hub.lock)
         self.in_int = [0] * 48
@@ -109,6 +132,8 @@ class UrEmulator:
         self.watchdog_trips = 0
         self.watchdog_trip: tuple[float, float] | None = None  # (last update, trip) of the latest trip, sim s
         self.ft_offset = np.zeros(6)
+        self.tool_output_mode = TOOL_OUTPUT_MODE_DEFAULT
+        self.tool_digital_output_mode = [TOOL_DIGITAL_OUTPUT_MODE_DEFAULT] * 2
         self.history: deque[tuple[float, tuple[float, ...], tuple[float, ...]]] = deque(maxlen=history)
         self._was_pstop = False
 
@@ -177,6 +202,11 @@ class UrEmulator:
         self._threads.clear()
         self._listeners.clear()
         self._started = False
+
+    @property
+    def stopping(self) -> bool:
+        """True once :meth:`stop` was called (the servers' threads end)."""
+        return self._stop.is_set()
 
     def __enter__(self) -> UrEmulator:
         return self.start()
@@ -318,9 +348,13 @@ class UrEmulator:
             "actual_tool_accelerometer": tuple(acc.tolist()),
             "payload": self.payload_kg,
             "payload_cog": tuple((w.flange_R_wrist @ self.payload_cog_sensor).tolist()),
+            "tcp_offset": self.tcp_offset,
         }
         if self.generation == "e-series":
             values["ft_raw_wrench"] = tuple(np.asarray(twin.wrist.last_raw, dtype=float).tolist())
+            values["tool_output_mode"] = self.tool_output_mode
+            values["tool_digital_output0_mode"] = self.tool_digital_output_mode[0]
+            values["tool_digital_output1_mode"] = self.tool_digital_output_mode[1]
         return values
 
     # ------------------------------------------------------------------ sockets

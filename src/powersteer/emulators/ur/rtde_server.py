@@ -7,6 +7,7 @@ One :class:`RtdeSession` per client connection. The output stream is sent from t
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -18,12 +19,17 @@ from powersteer.emulators.ur.common import (
     _INT_IN,
     _INT_OUT,
     _ZERO_BY_TYPE,
+    TOOL_DIGITAL_OUTPUT_MODES,
+    TOOL_OUTPUT_MODES,
     Conn,
 )
 from powersteer.protocols import rtde
 
 if TYPE_CHECKING:
     from powersteer.emulators.ur.controller import UrEmulator
+
+#: the tool-mode input fields -> which mode they set (-1 = tool output mode, 0 / 1 = digital output 0 / 1)
+_TOOL_MODE_IN = {"tool_output_mode": -1, "tool_digital_output0_mode": 0, "tool_digital_output1_mode": 1}
 
 
 @dataclass(eq=False)
@@ -36,6 +42,12 @@ class RtdeSession:
     inputs: dict[int, rtde.Recipe] = field(default_factory=dict)
     next_input_id: int = 1
     started: bool = False
+    #: a START waiting for the next controller cycle (the hub thread starts the session and acknowledges it)
+    start_pending: bool = False
+    start_done: threading.Event = field(default_factory=threading.Event)
+    start_acked: bool = False
+    #: controller time of the cycle the stream started at (packages follow at start_t + k * output_period_s)
+    start_t: float = 0.0
     sent: int = 0
     dropped: int = 0
     bad_inputs: int = 0
@@ -88,12 +100,7 @@ class RtdeServer:
         elif typ == T.CONTROL_PACKAGE_SETUP_INPUTS:
             self._setup_inputs(s, payload)
         elif typ == T.CONTROL_PACKAGE_START:
-            with ctl.hub.lock:
-                ok = s.output is not None or bool(s.inputs)
-                if ok:
-                    s.started = True
-                    s.next_send_t = ctl.hub.twin.time
-            s.conn.send_reply(rtde.encode_accepted(T.CONTROL_PACKAGE_START, ok))
+            self._start(s)
         elif typ == T.CONTROL_PACKAGE_PAUSE:
             with ctl.hub.lock:
                 s.started = False
@@ -105,6 +112,27 @@ class RtdeServer:
                 ctl.log("client: " + rtde.decode_text_message(payload).message)
             except ValueError:
                 pass
+
+    def _start(self, s: RtdeSession) -> None:
+        """START takes effect at the next controller cycle: the hub thread starts the stream there and sends
+        the acknowledgement at once (:meth:`stream`), so the packages follow on the recipe's cycle boundaries
+        counted from that cycle, the first one full output period after the acknowledgement."""
+        ctl = self.ctl
+        T = rtde.PackageType
+        with ctl.hub.lock:
+            ok = s.output is not None or bool(s.inputs)
+            if ok and not s.started:
+                s.start_done.clear()
+                s.start_acked = False
+                s.start_pending = True
+        if not ok or not s.start_pending:  # refused, or already started: answer now
+            s.conn.send_reply(rtde.encode_accepted(T.CONTROL_PACKAGE_START, ok))
+            return
+        while not s.start_done.wait(0.1):  # a stalled controller answers when it runs again
+            if s.conn.closed or ctl.stopping:
+                return
+        if not s.start_acked:  # the hub thread could not send it without blocking: send it from here
+            s.conn.send_reply(rtde.encode_accepted(T.CONTROL_PACKAGE_START, True))
 
     def _setup_outputs(self, s: RtdeSession, payload: bytes) -> None:
         ctl = self.ctl
@@ -119,7 +147,14 @@ class RtdeServer:
             if names and names[-1] == "":
                 names.pop()
         rid, types = rtde.answer_setup(names, ctl.output_fields, 1)
-        if not (math.isfinite(freq) and freq >= 1.0):
+        # The RTDE guide (CONTROL_PACKAGE_SETUP_OUTPUTS): "For CB-Series robots the frequency must be between 1
+        # and 125 Hz and the output rate will be according to floor(125 / frequency), while for e-Series robots
+        # the frequency can go up to 500 Hz." It does not say what a controller answers to a frequency outside
+        # that range; URCL refuses one before asking (rtde_client.cpp setTargetFrequency: "Invalid target
+        # frequency of RTDE connection"). The emulator refuses it as it refuses any invalid recipe: recipe id 0
+        # with the field types (see module docstring), so a client that asks for too much fails at setup here
+        # rather than running at a rate it did not ask for.
+        if not (math.isfinite(freq) and 1.0 <= freq <= ctl.max_hz * (1.0 + 1e-12)):
             rid = 0
         with ctl.hub.lock:
             if rid:
@@ -182,12 +217,38 @@ class RtdeServer:
                     ctl.in_bits = (ctl.in_bits & ~0xFFFFFFFF) | int(v)
                 elif name == "input_bit_registers32_to_63":
                     ctl.in_bits = (ctl.in_bits & ~(0xFFFFFFFF << 32)) | (int(v) << 32)
+                m = _TOOL_MODE_IN.get(name)
+                if m is not None:
+                    self._set_tool_mode(m, int(v))
             if ctl.watchdog_register in values:
                 ctl.watchdog_last_t = ctl.hub.twin.time
 
+    def _set_tool_mode(self, which: int, mode: int) -> None:
+        """An input package sets a tool I/O mode (which: -1 = the output mode, 0/1 = digital output 0/1); a
+        value outside the URScript range is ignored (and logged)."""
+        ctl = self.ctl
+        allowed = TOOL_OUTPUT_MODES if which < 0 else TOOL_DIGITAL_OUTPUT_MODES
+        if mode not in allowed:
+            ctl.log(f"RTDE input: tool mode {mode} for {'tool_output_mode' if which < 0 else which} ignored "
+                    f"(allowed {sorted(allowed)})")
+        elif which < 0:
+            ctl.tool_output_mode = mode
+        else:
+            ctl.tool_digital_output_mode[which] = mode
+
     # ------------------------------------------------------------------ the output stream (hub lock held)
     def stream(self, t: float, values: dict[str, Any]) -> None:
-        """Send this cycle's package to every started session whose period is due."""
+        """Start the sessions whose START waits for this cycle; send this cycle's package to every started
+        session whose period is due."""
+        T = rtde.PackageType
+        for s in self.sessions:
+            if s.start_pending:
+                s.start_pending = False
+                s.started = True
+                s.start_t = t
+                s.next_send_t = t + s.output_period_s
+                s.start_acked = s.conn.send_stream(rtde.encode_accepted(T.CONTROL_PACKAGE_START, True))
+                s.start_done.set()
         for s in self.sessions:
             if not s.started or s.output is None or s.conn.closed:
                 continue

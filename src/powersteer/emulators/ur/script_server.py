@@ -5,8 +5,11 @@ A complete program (``def name(): ... end`` or ``sec``) replaces the running one
 controller cycle, what that script's main loop does with the command registers: the command code in
 ``input_int_register_0`` (+ the script's register offset), the ready (1) / done (2) handshake in
 ``output_int_register_0``, and for the commands the driver uses (speedL 10, speedStop 15, moveL 3, moveJ 1,
-zeroFtSensor 8, setWatchdog 35, the watchdog kick 99, stopScript 255) the same effect on the twin's arm as
-the script has on a robot. Other programs are recorded and not run.
+zeroFtSensor 8, setWatchdog 35, getTCPOffset 40, the watchdog kick 99, stopScript 255) the same effect on
+the twin's arm as the script has on a robot. Other programs (and single script lines) are recorded and not run:
+the script ports do not parse URScript, so ``set_tcp(p[...])`` sent there does not change the TCP, and neither
+does ur_rtde's setTcp (29), which is acknowledged and logged: the twin's TCP is its tool's
+(:func:`~powersteer.emulators.ur.controller.flange_tcp_offset`), the point its arm is controlled about.
 """
 
 from __future__ import annotations
@@ -131,6 +134,14 @@ class RtdeControlScript:
                 self._write_async_progress(0)  # signal_async_operation_started()
         elif cmd == ScriptCommand.ZERO_FT_SENSOR:
             emu.zero_ftsensor()
+        elif cmd == ScriptCommand.GET_TCP_OFFSET:  # the script: pose_to_output_float_registers(0, get_tcp_offset())
+            for i, v in enumerate(emu.tcp_offset):
+                emu.out_double[self.off + i] = v
+        elif cmd == ScriptCommand.SET_TCP:
+            # the script runs set_tcp(pose); the twin's TCP is its tool's (the control point of its arm), so the
+            # emulator keeps it and says so
+            pose = [self._d(i) for i in range(6)]
+            emu.log(f"setTcp({pose}) not modelled: the TCP stays the twin's tool TCP {list(emu.tcp_offset)}")
         elif cmd == ScriptCommand.SET_WATCHDOG:
             emu.set_watchdog(self._d(0), t)
         elif cmd == ScriptCommand.PROTECTIVE_STOP:
