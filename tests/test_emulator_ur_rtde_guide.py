@@ -227,7 +227,7 @@ def test_first_package_one_period_after_start(emu):
         rid, types = c.setup_outputs(names, 125.0)
         assert rid == 1
         first_wall, gaps_wall = [], []
-        for _trial in range(7):
+        for _trial in range(15):  # medians: on a loaded machine single intervals scatter by milliseconds
             c.send(S)
             while True:  # the acknowledgement, then the packages
                 t, body = c.recv()

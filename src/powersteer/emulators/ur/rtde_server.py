@@ -121,11 +121,12 @@ class RtdeServer:
         T = rtde.PackageType
         with ctl.hub.lock:
             ok = s.output is not None or bool(s.inputs)
-            if ok and not s.started:
+            wait = ok and not s.started
+            if wait:
                 s.start_done.clear()
                 s.start_acked = False
                 s.start_pending = True
-        if not ok or not s.start_pending:  # refused, or already started: answer now
+        if not wait:  # refused, or already started: answer now
             s.conn.send_reply(rtde.encode_accepted(T.CONTROL_PACKAGE_START, ok))
             return
         while not s.start_done.wait(0.1):  # a stalled controller answers when it runs again
