@@ -181,7 +181,7 @@ class Reference:
 def bench(cycles: int) -> dict:
     cfg = Config()
     wrist, probe, poses = make_inputs(cycles)
-    ctl = Controller(cfg)
+    ctl = Controller(cfg.controller_params())
     ctl.arm()
     ref = Reference(cfg, ctl)
     clock = time.perf_counter_ns

@@ -194,7 +194,7 @@ def split() -> dict:
     with tempfile.TemporaryDirectory() as d:
         twin = Twin(cfg, scenario=SCENARIO, seed=0)
         twin.hold_scenario()
-        ctl = Controller(cfg)
+        ctl = Controller(cfg.controller_params())
         rec = Recorder(os.path.join(d, "log.mcap"), metadata={
             "scenario": SCENARIO, "seed": "0", "world": "twin", "config_toml": dump_toml(cfg)}, config=cfg.record)
         world, ctl_p, rec_p = _Proxy(twin, t_twin), _Proxy(ctl, t_ctl), _Proxy(rec, t_rec)

@@ -19,7 +19,7 @@ class Bench:
 
     def __init__(self, cfg: Config, pose=None, raw_bias=None, tool=None):
         self.cfg = cfg
-        self.ctl = Controller(cfg)
+        self.ctl = Controller(cfg.controller_params())
         self.pose = np.array(pose if pose is not None else cfg.robot.home_tcp_pose, dtype=float)
         self.raw_bias = np.zeros(6) if raw_bias is None else np.asarray(raw_bias, float)
         # the true tool: what a raw (un-zeroed) sensor feels from its weight
@@ -273,15 +273,15 @@ def test_a_load_cell_probe_is_rotated_by_its_own_mount():
     cfg = Config()
     R_home = rotvec_to_matrix(np.asarray(cfg.robot.home_tcp_pose[3:]))
     for sensor, key in (("loadcell", "loadcell_zyx_rad"), ("variense", "probe_zyx_rad")):
-        ctl = Controller(cfg, probe_sensor=sensor)
+        ctl = Controller(cfg.controller_params(), probe_sensor=sensor)
         np.testing.assert_allclose(ctl.probe_mount.base_R_sensor(R_home),
                                    euler_zyx_to_matrix(*getattr(cfg.frames, key)), atol=1e-12)
     b = Bench(cfg)
-    b.ctl = Controller(cfg, probe_sensor="loadcell")
+    b.ctl = Controller(cfg.controller_params(), probe_sensor="loadcell")
     b.rebias()
     ps = ProbeSample(b.t, 10**6, np.array([0.0, 0.0, -8.0]))      # 8 N of compression along the cell's axis
     b.ctl.ingest_probe(ps, R_home)
     np.testing.assert_allclose(b.ctl.last_probe_unfiltered_base, [0.0, 0.0, 8.0], atol=1e-12)
-    wrong = Controller(cfg, probe_sensor="variense")
+    wrong = Controller(cfg.controller_params(), probe_sensor="variense")
     wrong.ingest_probe(ps, R_home)
     assert abs(wrong.last_probe_unfiltered_base[2]) < 1e-9        # the bug this guards: pushed sideways

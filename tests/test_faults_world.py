@@ -204,7 +204,7 @@ def test_frozen_probe_check_is_off_for_a_load_cell_and_on_for_the_variense():
 
     n = CFG.safety.frozen_samples
     for sensor, expect in (("variense", n), ("loadcell", None)):
-        sup = Controller(Config(), probe_sensor=sensor).safety
+        sup = Controller(Config().controller_params(), probe_sensor=sensor).safety
         stale_at = None
         for k in range(10):
             t = 0.02 * k
@@ -215,9 +215,9 @@ def test_frozen_probe_check_is_off_for_a_load_cell_and_on_for_the_variense():
         assert stale_at == expect, sensor
     cfg = Config()
     cfg.safety.frozen_check_loadcell = True
-    assert Controller(cfg, probe_sensor="loadcell").safety._probe_frozen is True
+    assert Controller(cfg.controller_params(), probe_sensor="loadcell").safety._probe_frozen is True
     with pytest.raises(ValueError, match="probe_sensor 'fse103' must be one of variense, loadcell"):
-        Controller(Config(), probe_sensor="fse103")
+        Controller(Config().controller_params(), probe_sensor="fse103")
 
 
 def test_nan_input_does_not_also_claim_a_stale_robot():

@@ -162,7 +162,7 @@ def test_saved_corrections_round_trip_without_pickle(tmp_path):
 
 def test_controller_applies_the_probe_correction_in_the_sensor_frame():
     cfg = Config()
-    ctl = Controller(cfg)
+    ctl = Controller(cfg.controller_params())
     ctl.set_bias(probe_offset=np.array([0.1, 0.2, 0.3]))
     R_tcp = rotvec_to_matrix(cfg.robot.home_tcp_pose[3:6])
     R = ctl.probe_mount.base_R_sensor(R_tcp)
@@ -250,7 +250,7 @@ def test_attach_matches_the_probe_filter_to_the_corrections_noise_and_wraps_the_
     cfg = config_from_dict({"probe_correction": {"file": str(path)},
                             "filter": {"probe_force": {"measurement_std": [0.05, 0.2, 0.05]}}})
     assert probe_filter_measurement_std(cfg, back) == pytest.approx((max(noise), 0.2, max(noise)))
-    ctl = Controller(cfg)
+    ctl = Controller(cfg.controller_params())
     old_filter = ctl.probe_filter
     corr = attach_probe_correction(ctl, cfg)
     assert ctl.probe_correction is corr and ctl.probe_filter is not old_filter
@@ -258,7 +258,7 @@ def test_attach_matches_the_probe_filter_to_the_corrections_noise_and_wraps_the_
     cfg.probe_correction.match_probe_filter = False
     assert probe_filter_measurement_std(cfg, back) == (0.05, 0.2, 0.05)
     cfg.probe_correction.online.enabled = True
-    ctl = Controller(cfg)
+    ctl = Controller(cfg.controller_params())
     oc = attach_probe_correction(ctl, cfg)
     assert isinstance(oc, OnlineProbeCorrection)
     np.testing.assert_array_equal(oc.theta, fit.correction.theta)
@@ -266,10 +266,10 @@ def test_attach_matches_the_probe_filter_to_the_corrections_noise_and_wraps_the_
     bare = save_correction(fit.correction, tmp_path / "bare.npz")
     cfg.probe_correction.file = str(bare)
     with pytest.raises(ValueError, match="inverse Gram"):
-        attach_probe_correction(Controller(cfg), cfg)
+        attach_probe_correction(Controller(cfg.controller_params()), cfg)
     cfg.probe_correction.file = str(save_correction(_random_net(), tmp_path / "net.npz"))
     with pytest.raises(ValueError, match="networks"):
-        attach_probe_correction(Controller(cfg), cfg)
+        attach_probe_correction(Controller(cfg.controller_params()), cfg)
 
 
 class _Recorder:
@@ -304,7 +304,7 @@ def _feed(ctl, R_tcp, wrist_force_sensor, probe, n, t0=0.0):
 def test_controller_refits_from_the_wrist_only_while_the_hand_is_off_and_resets_on_rebias():
     cfg = config_from_dict({"gravity": {"mass_kg": 0.0}, "probe_correction": {"online": {"hands_off": "external"}}})
     R_tcp = rotvec_to_matrix(cfg.robot.home_tcp_pose[3:6])
-    ctl = Controller(cfg)
+    ctl = Controller(cfg.controller_params())
     rec = _Recorder()
     ctl.probe_correction = rec
     Rw = ctl.wrist_mount.base_R_sensor(R_tcp)
@@ -328,7 +328,7 @@ def test_controller_refits_from_the_wrist_only_while_the_hand_is_off_and_resets_
     assert len(rec.observed) == n
     # agreement mode: the hand-force estimate (wrist - corrected probe) must be below the gate
     cfg2 = config_from_dict({"gravity": {"mass_kg": 0.0}})
-    ctl2 = Controller(cfg2)
+    ctl2 = Controller(cfg2.controller_params())
     rec2 = _Recorder()
     ctl2.probe_correction = rec2
     _feed(ctl2, R_tcp, wrist, probe, 10)                 # agrees: re-fitted

@@ -115,7 +115,7 @@ def _hands_off_contact(cfg, seconds):
 
     tw = Twin(cfg, "palpation", seed=0)
     tw.hold_scenario()
-    ctl = Controller(cfg)
+    ctl = Controller(cfg.controller_params())
     attach_probe_correction(ctl, cfg)
     loop = ControlLoop(cfg, ctl, tw, None, None)
 

@@ -120,7 +120,7 @@ class _World:
 
 def test_the_fault_counter_starts_with_the_first_samples():
     cfg = load_config(None, ["bias.samples=20"])
-    ctl = Controller(cfg)
+    ctl = Controller(cfg.controller_params())
     world = _World(cfg, t_first=0.030)   # 15 cycles at 500 Hz before the first samples
     loop = ControlLoop(cfg, ctl, world)
     period = cfg.control.period_s

@@ -159,7 +159,7 @@ def test_a_corrected_probe_widens_the_probe_jump_bound(corrected, step_n, fault)
 def test_attaching_a_correction_tells_the_safety_supervisor():
     from powersteer.core.controller import Controller
 
-    ctl = Controller(Config())
+    ctl = Controller(Config().controller_params())
     assert ctl.safety.probe_corrected is False
     ctl.probe_correction = lambda p: p
     assert ctl.safety.probe_corrected is True

@@ -87,7 +87,7 @@ def run_sim(
 
     twin = Twin(cfg, scenario=scenario, seed=seed)
     twin.hold_scenario()
-    ctl = Controller(cfg)
+    ctl = Controller(cfg.controller_params())
     attach_probe_correction(ctl, cfg)  # probe_correction.file set: the probe readings are corrected (SPEC §4)
     period = cfg.control.period_s
     rec = None

@@ -101,7 +101,7 @@ def run_twin_case(cfg: Config, scenario: str, target: str, kind: str | None, out
     twin = Twin(cfg, scenario=scenario, seed=fc.matrix_seed)
     try:
         twin.hold_scenario()
-        ctl = Controller(cfg)
+        ctl = Controller(cfg.controller_params())
         rec = Recorder(path, metadata={"scenario": scenario, "world": "twin", "fault": f"{target} {kind}"},
                        config=cfg.record)
         world = FaultWorld(twin, cfg, clock=lambda: twin.time)
@@ -483,7 +483,7 @@ def _normal_one(cfg: Config, sc: str) -> dict[str, Any]:
     twin = Twin(cfg, scenario=sc, seed=cfg.faults.matrix_seed)
     try:
         twin.hold_scenario()
-        ctl = Controller(cfg)
+        ctl = Controller(cfg.controller_params())
         loop = ControlLoop(cfg, ctl, twin, None)
         onsets: dict[str, int] = {}
         prev: set[str] = set()

@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # construction from config only
-    from powersteer.config import BiasConfig
+    from powersteer.core.params import BiasParams
 
 __all__ = ["BiasEstimator", "BiasResult", "RebiasResult", "rebias_at_pose", "AXIS_NAMES"]
 
@@ -83,7 +83,7 @@ class BiasEstimator:
         self.reset()
 
     @classmethod
-    def from_config(cls, cfg: BiasConfig, dim: int = 6) -> BiasEstimator:
+    def from_config(cls, cfg: BiasParams, dim: int = 6) -> BiasEstimator:
         """From ``cfg.bias``."""
         return cls(cfg.samples, cfg.max_force_std_n, cfg.max_torque_std_nm, dim)
 

@@ -32,13 +32,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from powersteer.config import Config
 from powersteer.core import gravity as gravity_mod
 from powersteer.core.bias import BiasEstimator, BiasResult
 from powersteer.core.filters import make_filter
 from powersteer.core.fixtures import make_fixture
 from powersteer.core.frames import SensorMount, pose_to_matrix, rotvec_to_matrix, rotvec_to_rows
 from powersteer.core.laws import make_law
+from powersteer.core.params import ControllerParams
 from powersteer.core.safety import SafetySupervisor
 from powersteer.core.types import Command, ProbeSample, Reason, RobotState, WrenchSample
 
@@ -79,14 +79,17 @@ PROBE_SENSORS = {"variense": "probe", "loadcell": "loadcell"}
 class Controller:
     """bias → frames → gravity → filters → contact compensation → law → fixture → safety."""
 
-    def __init__(self, cfg: Config, gravity_model: gravity_mod.GravityModel | None = None,
+    def __init__(self, params: ControllerParams, gravity_model: gravity_mod.GravityModel | None = None,
                  probe_sensor: str = "variense") -> None:
-        """``probe_sensor``: ``"variense"`` (3 axes, mounted as ``frames.probe_zyx_rad``) or ``"loadcell"`` (one
-        axis along its own z, mounted as ``frames.loadcell_zyx_rad``; no frozen-stream check unless
-        ``safety.frozen_check_loadcell``)."""
+        """``params``: the core's sections (``Config.controller_params()``; a root configuration is taken
+        through that method too). ``probe_sensor``: ``"variense"`` (3 axes, mounted as ``frames.probe_zyx_rad``)
+        or ``"loadcell"`` (one axis along its own z, mounted as ``frames.loadcell_zyx_rad``; no frozen-stream
+        check unless ``safety.frozen_check_loadcell``)."""
         if probe_sensor not in PROBE_SENSORS:
             raise ValueError(f"controller: probe_sensor {probe_sensor!r} must be one of {', '.join(PROBE_SENSORS)}")
-        self.cfg = cfg
+        if not isinstance(params, ControllerParams):
+            params = params.controller_params()
+        self.params = cfg = params
         self.period_s = cfg.control.period_s
         home = cfg.robot.home_tcp_pose
         self.probe_sensor = probe_sensor
@@ -121,13 +124,17 @@ class Controller:
         #: external hands-off signal for the online re-fit (probe_correction.online.hands_off = "external"):
         #: True = the hand is off the tool; None / False = not known to be off
         self.hands_off: bool | None = None
-        oc = cfg.probe_correction
-        self._refit_external = oc.online.hands_off == "external"
-        self._refit_hands_off_n = oc.linear.reference_hands_off_n
+        self._refit_external = cfg.probe_online.hands_off == "external"
+        self._refit_hands_off_n = cfg.refit_hands_off_n
         self._refit_max_age_s = cfg.safety.wrist_stale_s
         #: re-fit steps taken by the online correction
         self.probe_refit_steps = 0
         self.reset()
+
+    @property
+    def cfg(self) -> ControllerParams:
+        """The parameters the controller was built with (also ``params``)."""
+        return self.params
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:

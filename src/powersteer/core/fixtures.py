@@ -37,7 +37,7 @@ import math
 
 import numpy as np
 
-from powersteer.config import FixtureConfig
+from powersteer.core.params import FixtureParams
 from powersteer.core.vectors import Vec
 from powersteer.core.vectors import floats as _floats
 
@@ -259,7 +259,7 @@ class LineFixture(Fixture):
         return v, True
 
 
-def make_fixture(cfg: FixtureConfig, period_s: float | None = None) -> Fixture:
+def make_fixture(cfg: FixtureParams, period_s: float | None = None) -> Fixture:
     """The fixture selected by ``cfg.kind``; ``period_s`` (the control period) sets the pull dwell in cycles."""
     if cfg.kind == "contact_halfspace":
         cycles = 1 if period_s is None else max(1, math.ceil(cfg.pull_release_s / period_s - 1e-9))

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 if TYPE_CHECKING:  # construction from config only
-    from powersteer.config import FramesConfig
+    from powersteer.core.params import FramesParams
 
 __all__ = [
     "PRESETS",
@@ -328,7 +328,7 @@ class SensorMount:
 
     @classmethod
     def from_config(
-        cls, frames: FramesConfig, sensor: Literal["wrist", "probe", "loadcell"],
+        cls, frames: FramesParams, sensor: Literal["wrist", "probe", "loadcell"],
         home_tcp_pose: Sequence[float] | np.ndarray,
     ) -> SensorMount:
         """From ``cfg.frames`` and ``cfg.robot.home_tcp_pose``."""

@@ -35,8 +35,8 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
-from powersteer.config import GravityConfig
 from powersteer.core.frames import check_rotation, skew
+from powersteer.core.params import GravityParams
 
 __all__ = [
     "GravityIdentificationError",
@@ -58,9 +58,9 @@ __all__ = [
     "identify_mount_rotation",
 ]
 
-# Defaults when no config is passed: read from the schema (GravityConfig), the one source of these numbers.
-_DEFAULT_MIN_POSES: int = GravityConfig.model_fields["min_poses"].default
-_DEFAULT_MAX_CONDITION: float = GravityConfig.model_fields["max_condition_number"].default
+# Defaults when no config is passed: read from the schema (GravityParams), the one source of these numbers.
+_DEFAULT_MIN_POSES: int = GravityParams.model_fields["min_poses"].default
+_DEFAULT_MAX_CONDITION: float = GravityParams.model_fields["max_condition_number"].default
 
 TEN_PARAM_NAMES = ("m", "m_cx", "m_cy", "m_cz", "f_bias_x", "f_bias_y", "f_bias_z",
                    "tau_bias_x", "tau_bias_y", "tau_bias_z")
@@ -199,7 +199,7 @@ class NullGravityModel(GravityModel):
         return np.array(wrench_sensor, dtype=float)
 
 
-def from_config(cfg: GravityConfig, base_R_sensor_home: np.ndarray) -> GravityModel:
+def from_config(cfg: GravityParams, base_R_sensor_home: np.ndarray) -> GravityModel:
     """The model named by ``cfg.model`` with the configured parameters.
 
     ``ten_param`` with ``zeroed_at_home``: the configured biases are those *beyond* the home
@@ -578,7 +578,7 @@ def identify_seed(
     )
 
 
-def identify(samples: Iterable, cfg: GravityConfig, base_R_sensor_home: np.ndarray | None = None,
+def identify(samples: Iterable, cfg: GravityParams, base_R_sensor_home: np.ndarray | None = None,
              counts: Sequence[int] | None = None) -> IdentificationResult:
     """Identify the model named by ``cfg.model`` with the configured g and pose-set limits."""
     kw = dict(g=cfg.g_mps2, counts=counts, min_poses=cfg.min_poses,

@@ -11,7 +11,7 @@ The input may be any sequence of six numbers (a numpy array, a tuple); the outpu
 float64 numpy array of shape (6,). NaN/inf inputs propagate to the output (the safety supervisor
 catches them); a law never raises on them. Stateless laws ignore ``dt``.
 
-Laws (``LawConfig.kind``):
+Laws (``LawParams.kind``):
 
 * ``deadband`` — the seed's piecewise-linear law (SPEC §3.6 eq. 10), per axis
   ``v = 0`` if ``|F| <= eta`` else ``v = sgn(F)·alpha·(|F| - eta)``.
@@ -36,7 +36,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from powersteer.config import LawConfig
+from powersteer.core.params import LawParams
 
 __all__ = ["AdmittanceLaw", "DeadbandLaw", "SigmoidLaw", "MassDamperLaw", "make_law"]
 
@@ -202,7 +202,7 @@ class MassDamperLaw(AdmittanceLaw):
         return list(new)
 
 
-def make_law(cfg: LawConfig) -> AdmittanceLaw:
+def make_law(cfg: LawParams) -> AdmittanceLaw:
     """The law selected by ``cfg.kind``, built from its section of the configuration."""
     if cfg.kind == "deadband":
         d = cfg.deadband

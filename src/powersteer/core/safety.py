@@ -103,7 +103,7 @@ from math import isfinite
 
 import numpy as np
 
-from powersteer.config import SafetyConfig
+from powersteer.core.params import SafetyParams
 from powersteer.core.types import FAULT_REASONS, ProbeSample, Reason, RobotState, WrenchSample
 from powersteer.core.vectors import Vec, all_finite
 from powersteer.core.vectors import floats as _floats
@@ -116,7 +116,7 @@ class SafetySupervisor:
     """Input checks, fault latch with a bounded stop ramp, and the command limits (see module doc)."""
 
     def __init__(
-        self, cfg: SafetyConfig, period_s: float, surface_normal_base: Vec | None = None,
+        self, cfg: SafetyParams, period_s: float, surface_normal_base: Vec | None = None,
         contact_force_n: float | None = None, probe_frozen_check: bool = True,
     ) -> None:
         if not (period_s > 0.0 and math.isfinite(period_s)):

@@ -1,4 +1,4 @@
-"""Build a channel's filter from the configuration (``FilterConfig.kind``)."""
+"""Build a channel's filter from the configuration (``FilterParams.kind``)."""
 
 from __future__ import annotations
 
@@ -7,13 +7,13 @@ import math
 import numpy as np
 from scipy import linalg, signal
 
-from powersteer.config import FilterConfig
 from powersteer.core.filters.base import StreamFilter
 from powersteer.core.filters.butterworth import ButterworthFilter
 from powersteer.core.filters.kalman import ForceKalman, SeedKalman, SteadyKalman
 from powersteer.core.filters.one_euro import OneEuro
 from powersteer.core.filters.scheduled import ScheduledLead
 from powersteer.core.filters.simple import PassThrough, Series
+from powersteer.core.params import FilterParams
 
 __all__ = ["make_filter", "CHANNELS", "KINDS", "white_noise_gain"]
 
@@ -32,7 +32,7 @@ def white_noise_gain(sos: np.ndarray) -> float:
     return float((c @ x @ c.T + d @ d.T)[0, 0])
 
 
-def make_filter(cfg: FilterConfig, channel: str, sensor_rate_hz: float) -> StreamFilter:
+def make_filter(cfg: FilterParams, channel: str, sensor_rate_hz: float) -> StreamFilter:
     """The filter ``cfg.kind`` for one channel ("wrist_force", "wrist_torque" or "probe_force").
 
     ``sensor_rate_hz`` is the channel's nominal sensor rate: it sets the nominal period (used when
