@@ -280,8 +280,8 @@ def test_a_load_cell_probe_is_rotated_by_its_own_mount():
     b.ctl = Controller(cfg.controller_params(), probe_sensor="loadcell")
     b.rebias()
     ps = ProbeSample(b.t, 10**6, np.array([0.0, 0.0, -8.0]))      # 8 N of compression along the cell's axis
-    b.ctl.ingest_probe(ps, R_home)
+    b.ctl.process_probe(ps, R_home)
     np.testing.assert_allclose(b.ctl.last_probe_unfiltered_base, [0.0, 0.0, 8.0], atol=1e-12)
     wrong = Controller(cfg.controller_params(), probe_sensor="variense")
-    wrong.ingest_probe(ps, R_home)
+    wrong.process_probe(ps, R_home)
     assert abs(wrong.last_probe_unfiltered_base[2]) < 1e-9        # the bug this guards: pushed sideways

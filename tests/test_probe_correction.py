@@ -167,12 +167,12 @@ def test_controller_applies_the_probe_correction_in_the_sensor_frame():
     R_tcp = rotvec_to_matrix(cfg.robot.home_tcp_pose[3:6])
     R = ctl.probe_mount.base_R_sensor(R_tcp)
     raw = np.array([2.1, -0.8, 1.3])
-    ctl.ingest_probe(ProbeSample(t=0.0, seq=0, force_sensor=raw), R_tcp)
+    ctl.process_probe(ProbeSample(t=0.0, seq=0, force_sensor=raw), R_tcp)
     np.testing.assert_allclose(ctl.last_probe_unfiltered_base, R @ (raw - [0.1, 0.2, 0.3]), atol=1e-12)
     G = np.array([[2.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 3.0]])
     seen = []
     ctl.probe_correction = lambda p: (seen.append(p.copy()), G @ p)[1]
-    ctl.ingest_probe(ProbeSample(t=0.02, seq=1, force_sensor=raw), R_tcp)
+    ctl.process_probe(ProbeSample(t=0.02, seq=1, force_sensor=raw), R_tcp)
     np.testing.assert_allclose(seen[0], raw - [0.1, 0.2, 0.3], atol=1e-12)          # zeroed, sensor frame
     np.testing.assert_allclose(ctl.last_probe_unfiltered_base, R @ G @ (raw - [0.1, 0.2, 0.3]), atol=1e-12)
 
@@ -324,7 +324,7 @@ def test_controller_refits_from_the_wrist_only_while_the_hand_is_off_and_resets_
     np.testing.assert_allclose(ctl.last_probe_unfiltered_base, f_base, atol=1e-9)
     # a stale wrist sample is no reference
     n = len(rec.observed)
-    ctl.ingest_probe(ProbeSample(t=5.0, seq=9999, force_sensor=probe), R_tcp)
+    ctl.process_probe(ProbeSample(t=5.0, seq=9999, force_sensor=probe), R_tcp)
     assert len(rec.observed) == n
     # agreement mode: the hand-force estimate (wrist - corrected probe) must be below the gate
     cfg2 = config_from_dict({"gravity": {"mass_kg": 0.0}})

@@ -1,20 +1,21 @@
 """The controller: the seed's loop (SPEC §3) composed from the core blocks.
 
-Per control cycle, :meth:`Controller.update` does, in order:
+Per control cycle, :meth:`Controller.update` runs named stages, in the shape of ros2_controllers'
+``AdmittanceRule`` (each one built on the core's tested functions; local names carry their frame):
 
 1. safety input checks (NaN/inf, stale samples, robot state) — :mod:`powersteer.core.safety`;
-2. predict every filter to ``t`` (upsampling between packets, SPEC §3.4);
-3. for a *new* wrist sample: subtract the bias offset (SPEC §3.1), rotate into the base frame with
-   ``base_R_sensor = base_R_tcp @ tcp_R_sensor`` (SPEC §3.2), remove the tool's weight (SPEC §3.3),
-   and update the hand-force and hand-torque filters (base frame, about the sensor origin);
-   a *new* probe sample is handled first: subtract its offset, rotate into the base frame, update the
-   probe filter;
-   with contact compensation (SPEC §3.5 eq. 12) the probe's force (the probe filter's estimate at that
-   instant) and its moment are subtracted from each wrist sample *before* the hand filter;
-4. transport the filtered hand wrench to the grip point;
-5. admittance law: wrench → twist about the grip point (SPEC §3.6), re-expressed at the TCP;
-6. virtual fixture (SPEC §3.7);
-7. safety limits and the fault latch; the result is the command (SPEC §3 step 8).
+2. :meth:`~Controller.predict`: every filter to ``t`` (upsampling between packets, SPEC §3.4);
+3. :meth:`~Controller.process_probe` for a *new* probe sample: subtract its offset, correct it (issue 7),
+   rotate into the base frame, update the probe filter;
+   :meth:`~Controller.process_wrench` for a *new* wrist sample: subtract the bias offset (SPEC §3.1), remove
+   the tool's weight (SPEC §3.3), rotate into the base frame with ``base_R_sensor = base_R_tcp @ tcp_R_sensor``
+   (SPEC §3.2), the sensor-jump test, contact compensation (SPEC §3.5 eq. 12: the probe filter's force at
+   that instant and its moment come off each wrist sample *before* the hand filter), update the hand-force
+   and hand-torque filters (base frame, about the sensor origin);
+4. :meth:`~Controller.hand_wrench`: the filtered hand wrench transported to the grip point;
+5. :meth:`~Controller.admittance`: law, wrench → twist about the grip point (SPEC §3.6), re-expressed at the TCP;
+6. :meth:`~Controller.apply_fixture`: the virtual fixture (SPEC §3.7);
+7. :meth:`~Controller.limit`: safety limits and the fault latch; the result is the command (SPEC §3 step 8).
 
 The controller is pure and deterministic: its output depends only on its inputs and its own state;
 it reads no clock (``t`` is given) and does no I/O. Until :meth:`arm` succeeds, or while a rebias
@@ -35,16 +36,18 @@ import numpy as np
 from powersteer.core import gravity as gravity_mod
 from powersteer.core.bias import BiasEstimator, BiasResult
 from powersteer.core.filters import make_filter
-from powersteer.core.fixtures import make_fixture
-from powersteer.core.frames import SensorMount, pose_to_matrix, rotvec_to_matrix, rotvec_to_rows
+from powersteer.core.fixtures import contact_gate, make_fixture
+from powersteer.core.frames import SensorMount, rotvec_to_matrix, rotvec_to_rows
 from powersteer.core.laws import make_law
 from powersteer.core.params import ControllerParams
 from powersteer.core.safety import SafetySupervisor
 from powersteer.core.types import Command, ProbeSample, Reason, RobotState, WrenchSample
+from powersteer.core.vectors import mat_vec, remove_force_at, rotate_wrench, transport_wrench, twist_at
 
 __all__ = ["Controller", "RebiasReport", "PROBE_SENSORS"]
 
-_ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+_ZERO3 = (0.0, 0.0, 0.0)
+_ZERO6 = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 
 
 @dataclass(frozen=True)
@@ -61,15 +64,6 @@ class RebiasReport:
         if self.probe is not None:
             parts.append(f"probe: {self.probe.verdict}")
         return "; ".join(parts)
-
-
-def _mat_vec(R, x: float, y: float, z: float) -> tuple[float, float, float]:  # noqa: ANN001
-    r0, r1, r2 = R
-    return (
-        r0[0] * x + r0[1] * y + r0[2] * z,
-        r1[0] * x + r1[1] * y + r1[2] * z,
-        r2[0] * x + r2[1] * y + r2[2] * z,
-    )
 
 
 #: probe sensors the controller knows, with the ``frames`` mount each is rotated by
@@ -107,11 +101,11 @@ class Controller:
                                        cfg.fixture.engage_force_n, probe_frozen_check=frozen_check)
         self.contact_compensation = cfg.contact.compensation
         self._gate = (cfg.contact.gate_low_n, cfg.contact.gate_high_n)
-        self._grip_tcp = tuple(cfg.frames.grip_point_tcp_m)
-        gx, gy, gz = self._grip_tcp
+        gx, gy, gz = self._grip_tcp = tuple(cfg.frames.grip_point_tcp_m)   # TCP -> grip, TCP frame
         ox, oy, oz = cfg.frames.wrist_origin_tcp_m
-        self._sensor_to_grip_tcp = (gx - ox, gy - oy, gz - oz)   # lever: sensor origin -> grip, TCP frame
-        self._sensor_to_tcp_tcp = (-ox, -oy, -oz)                # lever: sensor origin -> TCP, TCP frame
+        self._sensor_to_grip_tcp = (gx - ox, gy - oy, gz - oz)   # sensor origin -> grip, TCP frame
+        self._grip_to_sensor_tcp = (ox - gx, oy - gy, oz - gz)   # grip -> sensor origin, TCP frame
+        self._sensor_to_tcp_tcp = (-ox, -oy, -oz)                # sensor origin -> TCP, TCP frame
         self._bias_samples = cfg.bias.samples
         self._bias_cfg = cfg.bias
         self.wrist_offset = np.zeros(6)
@@ -260,77 +254,74 @@ class Controller:
     def disarm(self) -> None:
         self.armed = False
 
-    # ------------------------------------------------------------------ ingest
-    def ingest_wrist(self, sample: WrenchSample, base_R_tcp: np.ndarray) -> None:
-        """Use one wrist sample (bias, frames, gravity, filter update). ``update`` calls this for new samples."""
-        raw = sample.wrench_sensor
-        R = self.wrist_mount.base_R_sensor(base_R_tcp)
+    # ------------------------------------------------------------------ stages
+    def process_wrench(self, sample: WrenchSample, base_R_tcp: np.ndarray) -> None:
+        """Stage: one new wrist sample → the hand's own wrench (base frame, about the sensor origin) → the hand
+        filters. Bias (SPEC §3.1), gravity (SPEC §3.3), frames (SPEC §3.2), the sensor-jump test, contact
+        compensation (SPEC §3.5 eq. 12)."""
+        wrench_sensor = sample.wrench_sensor
+        base_R_sensor = self.wrist_mount.base_R_sensor(base_R_tcp)
         if self._rebias is not None:
-            self._feed_rebias(raw, R, None)
-        hand = self.gravity.compensate(raw - self.wrist_offset, R)
-        Rl = R.tolist()
-        fx, fy, fz = _mat_vec(Rl, hand[0], hand[1], hand[2])
-        tx, ty, tz = _mat_vec(Rl, hand[3], hand[4], hand[5])
-        self._wrist_ref = (sample.t, (fx, fy, fz))   # before contact compensation: the re-fit's reference
+            self._feed_rebias(wrench_sensor, base_R_sensor, None)
+        hand_wrench_sensor = self.gravity.compensate(wrench_sensor - self.wrist_offset, base_R_sensor)
+        hand_wrench_base_sensor_origin = rotate_wrench(base_R_sensor.tolist(), hand_wrench_sensor.tolist())
+        # before contact compensation: the online re-fit's reference (issue 7)
+        self._wrist_ref = (sample.t, tuple(hand_wrench_base_sensor_origin[:3]))
         # the sensor jump test: wrist vs probe, both zeroed, base frame (core.safety)
-        Rt = base_R_tcp.tolist()
-        self.safety.observe_forces(sample.t, (fx, fy, fz, tx, ty, tz),
+        rows_tcp = base_R_tcp.tolist()
+        sensor_to_tcp_base = mat_vec(rows_tcp, *self._sensor_to_tcp_tcp)
+        self.safety.observe_forces(sample.t, hand_wrench_base_sensor_origin,
                                    self.last_probe_unfiltered_base.tolist() if self._probe_usable else None,
-                                   _mat_vec(Rt, *self._sensor_to_grip_tcp), _mat_vec(Rt, *self._sensor_to_tcp_tcp))
+                                   mat_vec(rows_tcp, *self._sensor_to_grip_tcp), sensor_to_tcp_base)
         if self.contact_compensation and self._probe_usable:
-            # SPEC §3.5 eq. 12, applied per sample before the hand filter: the patient's force on the
-            # probe (the probe filter's estimate at this instant) and its moment about the sensor origin
-            # (it acts at the TCP) come off the wrist reading, so the hand filter sees the hand alone and
-            # the two sensors' different rates and filter lags cannot leave a residual of the contact force.
-            px, py, pz = self.probe_filter.value_list()
-            # in air the probe reads only its noise: subtracting it would add that noise to the hand's
-            # force, so the compensation fades in between contact.gate_low_n and contact.gate_high_n
-            mag = math.sqrt(px * px + py * py + pz * pz)
-            lo, hi = self._gate
-            if mag < hi:
-                g = (mag - lo) / (hi - lo) if mag > lo else 0.0
-                px, py, pz = px * g, py * g, pz * g
-            ox, oy, oz = _mat_vec(base_R_tcp.tolist(), *self._sensor_to_tcp_tcp)
-            fx -= px
-            fy -= py
-            fz -= pz
-            tx -= oy * pz - oz * py
-            ty -= oz * px - ox * pz
-            tz -= ox * py - oy * px
-        f = (fx, fy, fz)
-        tq = (tx, ty, tz)
-        self.last_hand_unfiltered_base = np.array(f + tq)
+            # SPEC §3.5 eq. 12, per sample before the hand filter: the patient's force on the probe (the probe
+            # filter's estimate at this instant) and its moment about the sensor origin (it acts at the TCP)
+            # come off the wrist reading, so the hand filter sees the hand alone and the two sensors' different
+            # rates and filter lags cannot leave a residual of the contact force.
+            probe_force_base = contact_gate(self.probe_filter.value_list(), *self._gate)
+            hand_wrench_base_sensor_origin = remove_force_at(hand_wrench_base_sensor_origin, probe_force_base,
+                                                             sensor_to_tcp_base)
+        self.last_hand_unfiltered_base = np.array(hand_wrench_base_sensor_origin)
+        hand_force_base = np.array(hand_wrench_base_sensor_origin[:3])
+        hand_torque_base_sensor_origin = np.array(hand_wrench_base_sensor_origin[3:])
         if not self._wrist_seen:
-            self.force_filter.reset(np.array(f))
-            self.torque_filter.reset(np.array(tq))
+            self.force_filter.reset(hand_force_base)
+            self.torque_filter.reset(hand_torque_base_sensor_origin)
             self._wrist_seen = True
         else:
-            self.force_filter.update(np.array(f))
-            self.torque_filter.update(np.array(tq))
+            self.force_filter.update(hand_force_base)
+            self.torque_filter.update(hand_torque_base_sensor_origin)
         self._wrist_seq = sample.seq
 
-    def ingest_probe(self, sample: ProbeSample, base_R_tcp: np.ndarray) -> None:
-        raw = sample.force_sensor
+    def process_probe(self, sample: ProbeSample, base_R_tcp: np.ndarray) -> None:
+        """Stage: one new probe sample → the patient's force on the probe (base frame) → the probe filter.
+        Offset, correction (issue 7; its online re-fit while the wrist is a valid reference), frames."""
+        force_sensor = sample.force_sensor
         if self._rebias is not None:
-            self._feed_rebias(None, None, raw)
-        R = self.probe_mount.base_R_sensor(base_R_tcp)
-        p = raw - self.probe_offset
+            self._feed_rebias(None, None, force_sensor)
+        base_R_sensor = self.probe_mount.base_R_sensor(base_R_tcp)
+        probe_force_sensor = force_sensor - self.probe_offset
         corr = self.probe_correction
         if corr is not None:
-            p = corr(p)
+            probe_force_sensor = corr(probe_force_sensor)
             observe = getattr(corr, "observe", None)
             if observe is not None and self._reference_valid(sample.t):
                 # hands off: the wrist sensor feels the probe's force alone; in the probe sensor's frame
-                observe(R.T @ np.array(self._wrist_ref[1]))
+                observe(base_R_sensor.T @ np.array(self._wrist_ref[1]))
                 self.probe_refit_steps += 1
-        fb = np.array(_mat_vec(R.tolist(), p[0], p[1], p[2]))
-        self.last_probe_unfiltered_base = fb
+        p = probe_force_sensor
+        probe_force_base = np.array(mat_vec(base_R_sensor.tolist(), p[0], p[1], p[2]))
+        self.last_probe_unfiltered_base = probe_force_base
         if not self._probe_seen:
-            self.probe_filter.reset(fb)
+            self.probe_filter.reset(probe_force_base)
             self._probe_seen = True
         else:
-            self.probe_filter.update(fb)
+            self.probe_filter.update(probe_force_base)
         self._probe_seq = sample.seq
+
+    #: the former names of the two sample stages
+    ingest_wrist = process_wrench
+    ingest_probe = process_probe
 
     def _reference_valid(self, t_probe: float) -> bool:
         """The wrist sensor is a valid reference for the probe reading at ``t_probe``: a fresh, zeroed,
@@ -351,10 +342,10 @@ class Controller:
         R = rotvec_to_matrix(robot_state.tcp_pose[3:6])
         for s in wrist_samples:
             if s.seq != self._wrist_seq and np.all(np.isfinite(s.wrench_sensor)):
-                self.ingest_wrist(s, R)
+                self.process_wrench(s, R)
         for s in probe_samples:
             if s.seq != self._probe_seq and np.all(np.isfinite(s.force_sensor)):
-                self.ingest_probe(s, R)
+                self.process_probe(s, R)
 
     @property
     def wrist_seq(self) -> int | None:
@@ -375,8 +366,42 @@ class Controller:
         """
         found = self.safety.check(t, robot_state, wrist_sample, probe_sample)
         nan = Reason.NAN_INPUT in found if found else False
+        dt = self.predict(t)
 
-        # 2. predict filters to t
+        # the rotation of the TCP (cached while the orientation is unchanged), new samples
+        base_rows_tcp = None
+        tcp_pos_base = None
+        if robot_state is not None and not nan:
+            pose = robot_state.tcp_pose.tolist()
+            tcp_pos_base = pose[:3]
+            rv = (pose[3], pose[4], pose[5])
+            if rv != self._rv:
+                self._rv = rv
+                self._rows = rotvec_to_rows(*rv)
+                self._R = None
+                self._levers = None
+            base_rows_tcp = self._rows
+            if probe_sample is not None and probe_sample.seq != self._probe_seq:
+                self.process_probe(probe_sample, self._base_R())
+            self._probe_usable = self.safety.probe_ok and self._probe_seen
+            if wrist_sample is not None and wrist_sample.seq != self._wrist_seq:
+                self.process_wrench(wrist_sample, self._base_R())
+
+        probe_ok = self._probe_usable = self.safety.probe_ok and self._probe_seen
+        probe_force_base = self.probe_filter.value_list() if probe_ok else None
+        grip_to_sensor_base, tcp_to_grip_base = self._lever_arms(base_rows_tcp)
+        hand_wrench_base_grip = self.hand_wrench(grip_to_sensor_base)
+        running = self.armed and self._rebias is None
+        twist_base_tcp = self.admittance(hand_wrench_base_grip, dt, tcp_to_grip_base) if running else [0.0] * 6
+        twist_base_tcp, active = self.apply_fixture(twist_base_tcp, tcp_pos_base, probe_force_base,
+                                                    hand_wrench_base_grip if probe_ok else None)
+        cmd, reasons = self.limit(twist_base_tcp, tcp_pos_base, probe_force_base, found, running)
+        return Command(cmd, reasons, hand_wrench_base_grip,
+                       tuple(probe_force_base) if probe_ok else (0.0, 0.0, 0.0), active)
+
+    def predict(self, t: float) -> float:
+        """Stage: every filter predicted to ``t``; returns the step ``dt`` (the control period on the first
+        cycle or after a non-positive or non-finite step)."""
         tl = self._t_last
         dt = t - tl if tl is not None else self.period_s
         if not (0.0 < dt < math.inf):
@@ -385,82 +410,57 @@ class Controller:
         self.force_filter.predict(dt)
         self.torque_filter.predict(dt)
         self.probe_filter.predict(dt)
+        return dt
 
-        # 3. the rotation of the TCP (cached while the orientation is unchanged), new samples
-        rows = None
-        pos = None
-        if robot_state is not None and not nan:
-            pose = robot_state.tcp_pose.tolist()
-            pos = pose[:3]
-            rv = (pose[3], pose[4], pose[5])
-            if rv != self._rv:
-                self._rv = rv
-                self._rows = rotvec_to_rows(*rv)
-                self._R = None
-                self._levers = None
-            rows = self._rows
-            if probe_sample is not None and probe_sample.seq != self._probe_seq:
-                self.ingest_probe(probe_sample, self._base_R())
-            self._probe_usable = self.safety.probe_ok and self._probe_seen
-            if wrist_sample is not None and wrist_sample.seq != self._wrist_seq:
-                self.ingest_wrist(wrist_sample, self._base_R())
+    def _lever_arms(self, base_rows_tcp) -> tuple:  # noqa: ANN001
+        """(grip -> sensor origin, TCP -> grip), base frame, m; cached while the orientation is unchanged
+        (zero without a robot state)."""
+        if base_rows_tcp is None:
+            return _ZERO3, _ZERO3
+        levers = self._levers
+        if levers is None:
+            levers = self._levers = (mat_vec(base_rows_tcp, *self._grip_to_sensor_tcp),
+                                     mat_vec(base_rows_tcp, *self._grip_tcp))
+        return levers
 
+    def hand_wrench(self, grip_to_sensor_base: tuple[float, float, float]) -> list[float]:
+        """Stage: the filtered hand wrench (contact compensation was applied per sample), transported from the
+        sensor origin to the grip point (base frame); zero before the first wrist sample."""
         if self._wrist_seen:
-            fx, fy, fz = self.force_filter.value_list()
-            tx, ty, tz = self.torque_filter.value_list()
+            hand_wrench_base_sensor_origin = self.force_filter.value_list() + self.torque_filter.value_list()
         else:
-            fx = fy = fz = tx = ty = tz = 0.0
-        probe_ok = self._probe_usable = self.safety.probe_ok and self._probe_seen
-        if probe_ok:
-            probe_base = self.probe_filter.value_list()
-            px, py, pz = probe_base
-        else:
-            probe_base = None
-            px = py = pz = 0.0
+            hand_wrench_base_sensor_origin = _ZERO6
+        return transport_wrench(grip_to_sensor_base, hand_wrench_base_sensor_origin)
 
-        # 4. the hand wrench at the grip point (contact compensation was applied per sample)
-        if rows is not None:
-            levers = self._levers
-            if levers is None:
-                levers = self._levers = (_mat_vec(rows, *self._sensor_to_grip_tcp), _mat_vec(rows, *self._grip_tcp))
-            (lx, ly, lz), (gx, gy, gz) = levers
-        else:
-            lx = ly = lz = gx = gy = gz = 0.0
-        # torque about the grip point: tau_g = tau_s - l x f (l: sensor origin -> grip)
-        tx -= ly * fz - lz * fy
-        ty -= lz * fx - lx * fz
-        tz -= lx * fy - ly * fx
-        hand = [fx, fy, fz, tx, ty, tz]
+    def admittance(self, hand_wrench_base_grip: list[float], dt: float,
+                   tcp_to_grip_base: tuple[float, float, float]) -> list[float]:
+        """Stage: the law at the grip point (SPEC §3.6), its twist re-expressed at the TCP (base frame)."""
+        twist_base_grip = self.law.twist_list(hand_wrench_base_grip, dt)
+        return twist_at(twist_base_grip, tcp_to_grip_base)
 
-        # 5. law at the grip point, re-expressed at the TCP: v_tcp = v_grip + w x (p_tcp - p_grip)
-        running = self.armed and self._rebias is None
-        if running:
-            vgx, vgy, vgz, wx, wy, wz = self.law.twist_list(hand, dt)
-            twist = [vgx - wy * gz + wz * gy, vgy - wz * gx + wx * gz, vgz - wx * gy + wy * gx, wx, wy, wz]
-        else:
-            twist = [0.0] * 6
+    def apply_fixture(self, twist_base_tcp: list[float], tcp_pos_base: list[float] | None,
+                      probe_force_base: list[float] | None,
+                      hand_wrench_base_grip: list[float] | None) -> tuple[list[float], bool]:
+        """Stage: the virtual fixture (SPEC §3.7); ``hand_wrench_base_grip`` is the hand's own wrench when it is
+        known apart from the patient's reaction (a usable probe and contact compensation), else None."""
+        hand_own = hand_wrench_base_grip if self.contact_compensation else None
+        return self.fixture.apply_list(twist_base_tcp, tcp_pos_base, probe_force_base, hand_own)
 
-        # 6. fixture, 7. safety
-        fixture = self.fixture
-        hand_own = hand if (probe_ok and self.contact_compensation) else None
-        twist, active = fixture.apply_list(twist, pos, probe_base, hand_own)
-        cmd, reasons = self.safety.limit_list(twist, pos, probe_base, found)
+    def limit(self, twist_base_tcp: list[float], tcp_pos_base: list[float] | None,
+              probe_force_base: list[float] | None, found: tuple, running: bool) -> tuple[np.ndarray, tuple]:
+        """Stage: the safety limits and the fault latch (SPEC §3 step 8): the command and its reasons."""
+        cmd, reasons = self.safety.limit_list(twist_base_tcp, tcp_pos_base, probe_force_base, found)
         if not running:
             reasons = (Reason.NOT_ARMED, *reasons)
-        if fixture.modified:
+        if self.fixture.modified:
             reasons = (*reasons, Reason.FIXTURE)
         if self.armed and Reason.FAULT_STOP in reasons:
             self.armed = False
             self.law.reset()
-        return Command(cmd, reasons, hand, (px, py, pz), active)
+        return cmd, reasons
 
     def _base_R(self) -> np.ndarray:
         R = self._R
         if R is None:
             R = self._R = np.array(self._rows)
         return R
-
-    # ------------------------------------------------------------------ helpers
-    @staticmethod
-    def tcp_matrix(robot_state: RobotState) -> tuple[np.ndarray, np.ndarray]:
-        return pose_to_matrix(robot_state.tcp_pose)

@@ -34,6 +34,7 @@ then releases. Plane and line fixtures need ``tcp_pos_base`` (the TCP position, 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -43,6 +44,7 @@ from powersteer.core.vectors import floats as _floats
 
 __all__ = [
     "contact_compensate",
+    "contact_gate",
     "Fixture",
     "NoFixture",
     "ContactHalfSpace",
@@ -91,6 +93,18 @@ def contact_compensate(
         w[4] -= rz * px - rx * pz
         w[5] -= rx * py - ry * px
     return np.array(w)
+
+
+def contact_gate(probe_force_base: Sequence[float], low_n: float, high_n: float) -> tuple[float, float, float]:
+    """The probe force to compensate (SPEC §3.5): in air the probe reads only its noise, and subtracting it
+    would add that noise to the hand's force, so the force fades in linearly between ``|F| = low_n`` (none)
+    and ``high_n`` (all of it). Plain floats (the controller's per-sample path)."""
+    px, py, pz = probe_force_base
+    mag = math.sqrt(px * px + py * py + pz * pz)
+    if mag < high_n:
+        g = (mag - low_n) / (high_n - low_n) if mag > low_n else 0.0
+        px, py, pz = px * g, py * g, pz * g
+    return px, py, pz
 
 
 class Fixture:

@@ -48,7 +48,6 @@ __all__ = [
     "IdentificationResult",
     "PoseSpread",
     "PoseSetCheck",
-    "gravity_in_sensor",
     "check_pose_set",
     "identify_seed",
     "identify_ten_param",
@@ -69,11 +68,6 @@ SEED_PARAM_NAMES = ("weight", "c_x", "c_y")
 
 class GravityIdentificationError(ValueError):
     """The poses (or samples) cannot identify the gravity model; the message says what to add."""
-
-
-def gravity_in_sensor(base_R_sensor: np.ndarray, g: float) -> np.ndarray:
-    """``g_s = sensor_R_base @ [0, 0, -g]`` (m/s²)."""
-    return -g * np.asarray(base_R_sensor, dtype=float)[2, :]
 
 
 @dataclass(frozen=True)
