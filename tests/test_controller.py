@@ -285,3 +285,19 @@ def test_a_load_cell_probe_is_rotated_by_its_own_mount():
     wrong = Controller(cfg.controller_params(), probe_sensor="variense")
     wrong.process_probe(ps, R_home)
     assert abs(wrong.last_probe_unfiltered_base[2]) < 1e-9        # the bug this guards: pushed sideways
+
+
+def test_controller_takes_the_core_params_bundle():
+    from powersteer.core.params import ControllerParams
+
+    cfg = load_config(overrides=["law.kind=sigmoid", "probe_correction.online.hands_off=external",
+                                 "probe_correction.linear.reference_hands_off_n=2.5", "control.rate_hz=125"])
+    params = cfg.controller_params()
+    assert isinstance(params, ControllerParams) and "twin" not in ControllerParams.model_fields
+    assert params.law is cfg.law and params.safety is cfg.safety and params.robot is cfg.robot
+    ctl = Controller(params)
+    assert ctl.params is params and ctl.period_s == 1.0 / 125.0
+    assert ctl._refit_external is True and ctl._refit_hands_off_n == 2.5
+    assert type(ctl.law).__name__ == "SigmoidLaw"
+    # the root is accepted through the same method (one bundle either way)
+    assert Controller(cfg).params == params

@@ -7,11 +7,11 @@ import pytest
 from OneEuroFilter import OneEuroFilter as RefOneEuro
 from scipy import signal
 
-from powersteer.config import FilterConfig
 from powersteer.core.filters import (
     CHANNELS,
     KINDS,
     ButterworthFilter,
+    FilterParams,
     ForceKalman,
     OneEuro,
     PassThrough,
@@ -136,7 +136,7 @@ def test_pass_through_returns_last_measurement() -> None:
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("channel", CHANNELS)
 def test_every_kind_builds_from_default_config_and_has_unit_dc_gain(kind: str, channel: str) -> None:
-    f = make_filter(FilterConfig(kind=kind), channel, FS)
+    f = make_filter(FilterParams(kind=kind), channel, FS)
     assert f.kind == kind
     assert f.nominal_period_s == pytest.approx(1.0 / FS)
     c = np.array([3.0, -1.5, 0.7])
@@ -148,7 +148,7 @@ def test_every_kind_builds_from_default_config_and_has_unit_dc_gain(kind: str, c
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_every_kind_rejects_bad_input(kind: str) -> None:
-    f = make_filter(FilterConfig(kind=kind), "wrist_force", FS)
+    f = make_filter(FilterParams(kind=kind), "wrist_force", FS)
     f.update(np.ones(3))
     for dt in (0.0, -1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="dt must be a positive"):
@@ -163,27 +163,27 @@ def test_every_kind_rejects_bad_input(kind: str) -> None:
 
 def test_factory_rejects_unknown_channel_and_bad_rate() -> None:
     with pytest.raises(ValueError, match="unknown filter channel"):
-        make_filter(FilterConfig(), "ankle", FS)
+        make_filter(FilterParams(), "ankle", FS)
     for rate in (0.0, -5.0, float("nan")):
         with pytest.raises(ValueError, match="sensor_rate_hz"):
-            make_filter(FilterConfig(), "wrist_force", rate)
+            make_filter(FilterParams(), "wrist_force", rate)
     with pytest.raises(ValueError, match="below half the sensor rate"):
-        make_filter(FilterConfig(kind="butterworth"), "probe_force", 8.0)  # 5 Hz cutoff, 4 Hz Nyquist
+        make_filter(FilterParams(kind="butterworth"), "probe_force", 8.0)  # 5 Hz cutoff, 4 Hz Nyquist
 
 
 def test_factory_uses_the_channel_parameters() -> None:
-    cfg = FilterConfig(kind="kalman")
+    cfg = FilterParams(kind="kalman")
     for channel in CHANNELS:
         f = make_filter(cfg, channel, FS)
         ch = getattr(cfg, channel)
         np.testing.assert_array_equal(f.sigma, ch.measurement_std)
         np.testing.assert_array_equal(f.jerk_psd, ch.jerk_psd)
-    seed = make_filter(FilterConfig(kind="seed_kalman"), "wrist_force", FS)
+    seed = make_filter(FilterParams(kind="seed_kalman"), "wrist_force", FS)
     assert seed.derivative_r_scale == cfg.wrist_force.derivative_r_scale
 
 
 def test_butter_kalman_is_butterworth_then_force_kalman() -> None:
-    cfg = FilterConfig(kind="butter_kalman")
+    cfg = FilterParams(kind="butter_kalman")
     f = make_filter(cfg, "wrist_force", FS)
     bw = ButterworthFilter(cfg.butterworth.order, cfg.butterworth.cutoff_hz, FS)
     sigma = np.array(cfg.wrist_force.measurement_std) * np.sqrt(white_noise_gain(bw.sos))
@@ -199,8 +199,8 @@ def test_butter_kalman_is_butterworth_then_force_kalman() -> None:
 # ------------------------------------------------------------------------------------ batch runner
 @pytest.mark.parametrize("kind", ["seed_kalman", "kalman", "one_euro"])
 def test_run_batch_equals_hand_written_streaming_loop(kind: str) -> None:
-    f = make_filter(FilterConfig(kind=kind), "wrist_force", FS)
-    g = make_filter(FilterConfig(kind=kind), "wrist_force", FS)
+    f = make_filter(FilterParams(kind=kind), "wrist_force", FS)
+    g = make_filter(FilterParams(kind=kind), "wrist_force", FS)
     z = noisy(300)
     t = 0.5 + np.arange(0, 1500, 5) * 0.002  # the same grid, so sample and output times tie exactly
     t_out = np.r_[0.49, 0.5 + np.arange(0, 1500) * 0.002]

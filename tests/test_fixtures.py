@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from powersteer.config import FixtureConfig
 from powersteer.core.fixtures import (
     ContactHalfSpace,
+    FixtureParams,
     LineFixture,
     NoFixture,
     PlaneFixture,
@@ -69,7 +69,7 @@ def engaged_halfspace(normal=(0.0, 0.0, 1.0)):
 
 @given(vec6)
 def test_halfspace_removes_exactly_the_upward_component(v):
-    fx = make_fixture(FixtureConfig())
+    fx = make_fixture(FixtureParams())
     out, active = fx.apply(v, None, [0.3, -0.2, 4.0])
     assert active
     expected = v.copy()
@@ -93,7 +93,7 @@ def test_halfspace_any_normal(v, n):
 
 @given(vec6)
 def test_halfspace_released_changes_nothing(v):
-    fx = make_fixture(FixtureConfig())
+    fx = make_fixture(FixtureParams())
     out, active = fx.apply(v, None, [0.0, 0.0, 0.2])
     assert not active and not fx.modified
     np.testing.assert_array_equal(out, v)
@@ -103,7 +103,7 @@ def test_halfspace_released_changes_nothing(v):
 
 
 def test_halfspace_hysteresis():
-    fx = make_fixture(FixtureConfig(engage_force_n=1.0, release_force_n=0.5))
+    fx = make_fixture(FixtureParams(engage_force_n=1.0, release_force_n=0.5))
     up = np.array([0, 0, 0.05, 0, 0, 0])
     states = []
     for fz in [0.0, 0.8, 0.99, 1.0, 0.7, 0.5, 0.49, 0.8, 0.99, 1.2, 0.51]:
@@ -165,7 +165,7 @@ def test_line_keeps_motion_along_line_only(v, u, p0, s, a, b, k):
 def test_pull_back_converges_to_the_constraint():
     """Integrating the fixture's output, the distance decays as exp(-k t)."""
     k, dt = 5.0, 0.002
-    fx = make_fixture(FixtureConfig(kind="line", line_point_m=(0, 0, 0.2), line_direction=(0, 1, 0),
+    fx = make_fixture(FixtureParams(kind="line", line_point_m=(0, 0, 0.2), line_direction=(0, 1, 0),
                                     line_stiffness_per_s=k))
     p = np.array([0.01, 0.0, 0.2])
     for _ in range(500):  # 1 s, pushing sideways and along
@@ -177,19 +177,19 @@ def test_pull_back_converges_to_the_constraint():
 
 
 def test_factory_and_errors():
-    assert isinstance(make_fixture(FixtureConfig(kind="none")), NoFixture)
-    assert isinstance(make_fixture(FixtureConfig(kind="plane")), PlaneFixture)
-    assert isinstance(make_fixture(FixtureConfig(kind="line")), LineFixture)
-    out, active = make_fixture(FixtureConfig(kind="none")).apply([1, 2, 3, 4, 5, 6], None, [0, 0, 9])
+    assert isinstance(make_fixture(FixtureParams(kind="none")), NoFixture)
+    assert isinstance(make_fixture(FixtureParams(kind="plane")), PlaneFixture)
+    assert isinstance(make_fixture(FixtureParams(kind="line")), LineFixture)
+    out, active = make_fixture(FixtureParams(kind="none")).apply([1, 2, 3, 4, 5, 6], None, [0, 0, 9])
     assert not active and out.tolist() == [1, 2, 3, 4, 5, 6]
     with pytest.raises(ValueError, match="needs the TCP position"):
-        make_fixture(FixtureConfig(kind="plane")).apply([0] * 6, None, None)
+        make_fixture(FixtureParams(kind="plane")).apply([0] * 6, None, None)
     with pytest.raises(ValueError, match="non-zero"):
         ContactHalfSpace([0, 0, 0], 1.0, 0.5)
     with pytest.raises(ValueError, match="release_force_n"):
         ContactHalfSpace([0, 0, 1], 1.0, 1.5)
     with pytest.raises(ValueError, match="expected 6 numbers"):
-        make_fixture(FixtureConfig()).apply([0, 0, 1], None, None)
+        make_fixture(FixtureParams()).apply([0, 0, 1], None, None)
 
 
 def test_half_space_releases_for_a_deliberate_pull_only():

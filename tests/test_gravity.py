@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from powersteer.config import Config, GravityConfig
+from powersteer.config import Config
 from powersteer.core import gravity as gr
 from powersteer.core.frames import PRESETS, rot_x, rot_y, rot_z
+from powersteer.core.params import GravityParams
 
 G = 9.81
 R_HOME = PRESETS["robotiq"]  # base_R_sensor at home (SPEC §3.2)
@@ -213,7 +214,7 @@ def test_small_tilts_about_one_axis_are_ill_conditioned() -> None:
     cond_good, spread_good = gr.check_pose_set(good)
     assert spread_good.ok and cond_good < 10
     assert gr.check_pose_set(good, max_condition_number=1.5).spread.problem is not None
-    cfg = GravityConfig(max_condition_number=cond_good * 0.9)
+    cfg = GravityParams(max_condition_number=cond_good * 0.9)
     with pytest.raises(gr.GravityIdentificationError, match="exceeds the limit"):
         gr.identify([(R, load(R, M_TRUE, C_TRUE)) for R in good], cfg)
 
@@ -277,7 +278,7 @@ def test_from_config_models_agree_and_round_trip() -> None:
     res = gr.identify_ten_param([(R, load(R, M_TRUE, C_TRUE) + b) for R in Rs], g=G)
     for zeroed in (True, False):
         vals = res.config_values(zeroed_at_home=zeroed, base_R_sensor_home=R_HOME)
-        rebuilt = gr.from_config(GravityConfig(**vals), R_HOME)
+        rebuilt = gr.from_config(GravityParams(**vals), R_HOME)
         for R in Rs:
             expected = res.to_model().expected_wrench(R)
             np.testing.assert_allclose(rebuilt.expected_wrench(R), expected, atol=1e-12)
@@ -295,7 +296,7 @@ def test_model_input_errors() -> None:
     with pytest.raises(ValueError, match="expected \\(base_R_sensor"):
         gr.identify_ten_param([(np.eye(3),)] * 3)
     with pytest.raises(ValueError, match="nothing to identify"):
-        gr.identify([], GravityConfig(model="none"))
+        gr.identify([], GravityParams(model="none"))
 
 
 def test_compensate_is_a_few_microseconds() -> None:

@@ -10,15 +10,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import expit
 
-from powersteer.config import LawConfig
-from powersteer.core.laws import DeadbandLaw, MassDamperLaw, SigmoidLaw, make_law
+from powersteer.core import registry
+from powersteer.core.laws import DeadbandLaw, LawParams, MassDamperLaw, SigmoidLaw, make_law
 
 DT = 0.002
 forces = st.floats(-200.0, 200.0, allow_nan=False)
 wrenches = st.lists(forces, min_size=6, max_size=6).map(np.array)
 
 # linear: the seed's constants (SPEC §3.6); angular: the project's documented choice in the schema
-_D = LawConfig().deadband
+_D = LawParams().deadband
 ALPHA = np.array([0.0125, 0.0125, 0.0125, *_D.alpha_ang])
 ETA = np.array([0.95, 0.95, 0.25, *_D.eta_torque_nm])
 
@@ -29,7 +29,7 @@ def ref_deadband(w: np.ndarray) -> np.ndarray:
 
 
 def test_seed_constants_at_5_newton_on_x():
-    law = make_law(LawConfig())
+    law = make_law(LawParams())
     v = law(np.array([5.0, 0, 0, 0, 0, 0]), DT)
     assert v[0] == pytest.approx(0.0125 * (5.0 - 0.95), abs=1e-15)
     assert v[0] == pytest.approx(0.050625, abs=1e-15)
@@ -40,26 +40,26 @@ def test_seed_constants_at_5_newton_on_x():
 
 @given(wrenches)
 def test_deadband_matches_reference(w):
-    np.testing.assert_allclose(make_law(LawConfig())(w, DT), ref_deadband(w), rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(make_law(LawParams())(w, DT), ref_deadband(w), rtol=1e-13, atol=1e-15)
 
 
 @given(st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6))
 def test_zero_inside_deadband(frac):
     w = np.array(frac) * ETA  # |F_i| <= eta_i on every axis, including the edges
-    assert np.all(make_law(LawConfig())(w, DT) == 0.0)
+    assert np.all(make_law(LawParams())(w, DT) == 0.0)
 
 
 @given(wrenches, wrenches)
 def test_deadband_lipschitz_continuous(w1, w2):
     """|v(F1) - v(F2)| <= alpha |F1 - F2| per axis: continuous everywhere, in particular at ±eta."""
-    law = make_law(LawConfig())
+    law = make_law(LawParams())
     dv = np.abs(law(w1, DT) - law(w2, DT))
     assert np.all(dv <= ALPHA * np.abs(w1 - w2) * (1 + 1e-12) + 1e-15)
 
 
 @pytest.mark.parametrize("sign", [1.0, -1.0])
 def test_deadband_continuity_at_eta(sign):
-    law = make_law(LawConfig())
+    law = make_law(LawParams())
     for i in range(6):
         for eps in (1e-3, 1e-6, 1e-9):
             w = np.zeros(6)
@@ -69,25 +69,25 @@ def test_deadband_continuity_at_eta(sign):
             assert law(w, DT)[i] == 0.0
 
 
-@pytest.mark.parametrize("kind", ["deadband", "sigmoid", "mass_damper"])
+@pytest.mark.parametrize("kind", registry.names("law"))  # every registered law
 @given(w=wrenches)
 @settings(max_examples=50)
 def test_odd_function(kind, w):
-    a, b = make_law(LawConfig(kind=kind)), make_law(LawConfig(kind=kind))
+    a, b = make_law(LawParams(kind=kind)), make_law(LawParams(kind=kind))
     for _ in range(3):  # a few steps so the mass-damper state matters
         np.testing.assert_array_equal(a(w, DT), -b(-w, DT))
 
 
-@pytest.mark.parametrize("kind", ["deadband", "sigmoid", "mass_damper"])
+@pytest.mark.parametrize("kind", registry.names("law"))  # every registered law
 def test_angular_disabled_gives_zero_angular(kind):
-    law = make_law(LawConfig(kind=kind, angular_enabled=False))
+    law = make_law(LawParams(kind=kind, angular_enabled=False))
     v = law([10.0, 10.0, 10.0, 2.0, -2.0, 2.0], DT)
     assert np.all(v[3:] == 0.0) and np.all(v[:3] != 0.0)
 
 
 def test_angular_deadband_constants():
     # the documented defaults: alpha_ang = 0.4 (rad/s)/(N·m), eta_torque = 0.17 N·m
-    v = make_law(LawConfig())([0, 0, 0, 0.5, -0.15, -1.0], DT)
+    v = make_law(LawParams())([0, 0, 0, 0.5, -0.15, -1.0], DT)
     assert v[3] == pytest.approx(0.4 * (0.5 - 0.17), abs=1e-15)
     assert v[4] == 0.0
     assert v[5] == pytest.approx(-0.4 * (1.0 - 0.17), abs=1e-15)
@@ -101,7 +101,7 @@ def ref_logistic(f, vmax, c, w):
 
 @given(wrenches)
 def test_logistic_matches_scipy_reference(w):
-    cfg = LawConfig(kind="sigmoid")
+    cfg = LawParams(kind="sigmoid")
     s = cfg.sigmoid
     v = make_law(cfg)(w, DT)
     np.testing.assert_allclose(v[:3], ref_logistic(w[:3], s.v_max_mps, s.force_center_n, s.force_width_n),
@@ -113,7 +113,7 @@ def test_logistic_matches_scipy_reference(w):
 @pytest.mark.parametrize("form", ["logistic", "tanh"])
 @given(f1=forces, f2=forces)
 def test_sigmoid_monotone_and_bounded(form, f1, f2):
-    cfg = LawConfig(kind="sigmoid")
+    cfg = LawParams(kind="sigmoid")
     cfg.sigmoid.form = form
     law = make_law(cfg)
     lo, hi = sorted((f1, f2))
@@ -124,9 +124,9 @@ def test_sigmoid_monotone_and_bounded(form, f1, f2):
 
 
 def test_sigmoid_undershoots_linear_for_large_forces():
-    lin = make_law(LawConfig())
-    log = make_law(LawConfig(kind="sigmoid"))
-    cfg_t = LawConfig(kind="sigmoid")
+    lin = make_law(LawParams())
+    log = make_law(LawParams(kind="sigmoid"))
+    cfg_t = LawParams(kind="sigmoid")
     cfg_t.sigmoid.form = "tanh"
     tanh = make_law(cfg_t)
     for f in np.concatenate([np.linspace(1.2, 60.0, 600), [100.0, 1e3]]):
@@ -141,8 +141,8 @@ def test_sigmoid_undershoots_linear_for_large_forces():
 
 def test_logistic_nonlinear_near_zero():
     """Soft deadband: slope at 0 is a small fraction of the slope at the centre (SPEC §3.6, Fig. 21)."""
-    law = make_law(LawConfig(kind="sigmoid"))
-    s = LawConfig().sigmoid
+    law = make_law(LawParams(kind="sigmoid"))
+    s = LawParams().sigmoid
     h = 1e-6
 
     def slope(f):
@@ -161,7 +161,7 @@ def test_logistic_nonlinear_near_zero():
 
 # ------------------------------------------------------------------------------- mass-damper
 def test_mass_damper_step_response_is_analytic():
-    cfg = LawConfig(kind="mass_damper")
+    cfg = LawParams(kind="mass_damper")
     md = cfg.mass_damper
     M = np.array([*md.mass_kg, *md.inertia_kgm2])
     D = np.array([*md.damping_ns_per_m, *md.damping_nms_per_rad])
@@ -202,18 +202,18 @@ def test_mass_damper_nan_does_not_poison_state():
 
 def test_nan_propagates_through_stateless_laws():
     for kind in ("deadband", "sigmoid"):
-        v = make_law(LawConfig(kind=kind))([math.nan, 0, 0, 0, 0, 0], DT)
+        v = make_law(LawParams(kind=kind))([math.nan, 0, 0, 0, 0, 0], DT)
         assert math.isnan(v[0]) and np.all(v[1:] == 0.0)
 
 
 def test_bad_inputs_raise_clear_errors():
-    law = make_law(LawConfig(kind="mass_damper"))
+    law = make_law(LawParams(kind="mass_damper"))
     with pytest.raises(ValueError, match="dt must be a positive"):
         law([1.0] * 6, 0.0)
     with pytest.raises(ValueError, match="expected 6 numbers"):
-        make_law(LawConfig())([1.0, 2.0], DT)
+        make_law(LawParams())([1.0, 2.0], DT)
     with pytest.raises(ValueError, match="expected 6 numbers"):
-        make_law(LawConfig())("abcdef", DT)
+        make_law(LawParams())("abcdef", DT)
     with pytest.raises(ValueError, match="gains alpha must be positive"):
         DeadbandLaw([0.0, 1, 1], [0, 0, 0], [1, 1, 1], [0, 0, 0])
     with pytest.raises(ValueError, match="form must be"):

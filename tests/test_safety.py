@@ -9,12 +9,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from powersteer.config import SafetyConfig
+from powersteer.core.params import SafetyParams
 from powersteer.core.safety import SafetySupervisor
 from powersteer.core.types import ProbeSample, Reason, RobotState, WrenchSample
 
 PERIOD = 0.002
-CFG = SafetyConfig()
+CFG = SafetyParams()
 VMAX, WMAX = CFG.max_linear_speed_mps, CFG.max_angular_speed_rps
 DV, DW = CFG.max_linear_accel_mps2 * PERIOD, CFG.max_angular_accel_rps2 * PERIOD
 HOME = np.array([0.1, -0.45, 0.35])  # well inside the default box
@@ -104,7 +104,7 @@ def test_probe_stale_is_a_degradation_unless_required():
     out, reasons = sup.limit([0.001, 0, 0, 0, 0, 0], HOME, None, found)
     assert reasons == (Reason.PROBE_STALE,) and not sup.latched and out[0] == 0.001
 
-    strict = SafetySupervisor(SafetyConfig(require_probe=True), PERIOD)
+    strict = SafetySupervisor(SafetyParams(require_probe=True), PERIOD)
     found = strict.check(T, *samples(ages=(0.0, 0.051, 0.0)))
     out, reasons = strict.limit([0.001, 0, 0, 0, 0, 0], HOME, None, found)
     assert strict.latched and Reason.FAULT_STOP in reasons and Reason.PROBE_STALE in reasons
@@ -124,7 +124,7 @@ def test_limit_catches_non_finite_values_computed_downstream():
 # ---------------------------------------------------------------------------- fault ramp
 @pytest.mark.parametrize("n_stop", [1, 3, 7])
 def test_fault_ramp_linear_to_exact_zero_and_latched(n_stop):
-    sup = SafetySupervisor(SafetyConfig(fault_stop_cycles=n_stop), PERIOD)
+    sup = SafetySupervisor(SafetyParams(fault_stop_cycles=n_stop), PERIOD)
     v0, _ = settle(sup, [0.2, -0.1, 0.05, 0.5, 0.2, -0.3])
     assert lin(v0) == pytest.approx(math.hypot(0.2, 0.1, 0.05))
     found = sup.check(T, *samples(ages=(1.0, 0, 0)))  # wrist stream died
@@ -344,12 +344,12 @@ def test_constructor_and_input_errors():
 
 
 def test_losing_the_probe_in_contact_latches_a_stop():
-    from powersteer.config import SafetyConfig
+    from powersteer.core.params import SafetyParams
     from powersteer.core.safety import SafetySupervisor
     from powersteer.core.types import ProbeSample, Reason, RobotState, WrenchSample
 
     period = 0.002
-    sup = SafetySupervisor(SafetyConfig(), period, (0.0, 0.0, 1.0), contact_force_n=1.0)
+    sup = SafetySupervisor(SafetyParams(), period, (0.0, 0.0, 1.0), contact_force_n=1.0)
     pose = [0.1, -0.45, 0.35, 3.14159, 0.0, 0.0]
     state = RobotState(0.0, np.array(pose), np.zeros(6))
     wrist = WrenchSample(0.0, 1, np.zeros(6))
@@ -372,7 +372,7 @@ def test_losing_the_probe_in_contact_latches_a_stop():
     assert Reason.PROBE_LOST_IN_CONTACT in reasons and Reason.FAULT_STOP in reasons
     assert sup.latched and cmds[-1] == 0.0
     # the same loss in air is only a degradation (contact logic off), as before
-    air = SafetySupervisor(SafetyConfig(), period, (0.0, 0.0, 1.0), contact_force_n=1.0)
+    air = SafetySupervisor(SafetyParams(), period, (0.0, 0.0, 1.0), contact_force_n=1.0)
     t = 0.0
     for k in range(40):
         t += period

@@ -13,11 +13,12 @@ import math
 import numpy as np
 import pytest
 
-from powersteer.config import Config, SafetyConfig
+from powersteer.config import Config
+from powersteer.core.params import SafetyParams
 from powersteer.core.safety import SafetySupervisor
 from powersteer.core.types import Reason
 
-CFG = SafetyConfig()
+CFG = SafetyParams()
 PERIOD = 0.002
 DT = 0.01   # the wrist sensor's 100 Hz
 _frames = Config().frames

@@ -507,7 +507,8 @@ class RunSession:
                      f"{g.model}, tool mass {g.mass_kg:.3f} kg, centre of mass ({c}) mm in the sensor frame")
         spec = self.probe_spec.strip()
         kind = spec.partition(":")[0] if spec != "none" else "variense"
-        self.controller = Controller(cfg.controller_params(), probe_sensor="loadcell" if kind == "loadcell" else "variense")
+        self.controller = Controller(cfg.controller_params(),
+                                     probe_sensor="loadcell" if kind == "loadcell" else "variense")
         try:
             attach_probe_correction(self.controller, cfg)
         except ValueError as exc:

@@ -66,6 +66,7 @@ from powersteer.config import (
     config_from_dict,
     load_config,
 )
+from powersteer.core import registry
 
 __all__ = [
     "FILTERS",
@@ -90,8 +91,8 @@ __all__ = [
     "write_outputs",
 ]
 
-FILTERS = ("none", "seed_kalman", "kalman", "kalman_steady", "butterworth", "one_euro", "butter_kalman", "scheduled")
-LAWS = ("deadband", "sigmoid", "mass_damper")
+FILTERS = registry.names("filter")   # the registered filters and laws (powersteer.core.registry)
+LAWS = registry.names("law")
 SCENARIOS = ("static", "circles", "release", "palpation", "stiff-grip")
 #: named configuration presets (``configs/<name>.toml`` of the source tree)
 PRESETS_DIR = Path(__file__).resolve().parents[3] / "configs"

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from powersteer.config import ConfigError, load_config
+from powersteer.core import registry
 
 #: the channels of ``tune kalman --channel`` (analysis.tuning.CHANNELS) as the help describes them
 CHANNEL_HELP = {
@@ -47,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     s = tsub.add_parser("search", help="random search of a filter's parameters against the bench score")
     s.add_argument("--filter", dest="kind", default="kalman",
                    choices=["kalman", "kalman_steady", "seed_kalman", "one_euro", "scheduled"])
-    s.add_argument("--law", action="append", default=None, choices=["deadband", "sigmoid", "mass_damper"],
+    s.add_argument("--law", action="append", default=None, choices=list(registry.names("law")),
                    help="law(s) to pair with (default deadband; repeatable)")
     s.add_argument("--sigmoid", action="store_true", help="also search the sigmoid law's centre and width")
     s.add_argument("--budget", type=int, default=None, help="candidates (default evaluation.search_budget)")

@@ -29,6 +29,9 @@ then releases. Plane and line fixtures need ``tcp_pos_base`` (the TCP position, 
   ``-k·d·n`` toward the plane (``d`` the signed distance, ``k = line_stiffness_per_s``).
 * :class:`LineFixture` — only motion along the line direction kept, plus a pull-back ``-k·e``
   toward the line (``e`` the perpendicular offset of the TCP from the line).
+
+Each is registered (:mod:`powersteer.core.registry`) as a ``fixture.kind`` with a constructor
+``build(fixture_params, period_s)``; they share the flat keys of :class:`FixtureParams` (``[fixture]``).
 """
 
 from __future__ import annotations
@@ -37,8 +40,10 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from pydantic import field_validator, model_validator
 
-from powersteer.core.params import FixtureParams
+from powersteer.core import registry
+from powersteer.core.schema import F, Section, Vec3
 from powersteer.core.vectors import Vec
 from powersteer.core.vectors import floats as _floats
 
@@ -51,8 +56,58 @@ __all__ = [
     "PlaneFixture",
     "LineFixture",
     "make_fixture",
+    "FixtureParams",
 ]
 
+
+
+class FixtureParams(Section):
+    """The ``fixture`` section; its keys are shared by the registered fixtures."""
+
+    kind: str = F("contact_halfspace", "SPEC §3.7: the seed's contact-triggered half-space")
+    engage_force_n: float = F(
+        1.0, "SPEC §3.7 threshold not given in the seed: 1 N is above probe-sensor noise (assumed)", gt=0.0
+    )
+    release_force_n: float = F(
+        0.5, "hysteresis so the fixture does not chatter at the threshold (assumed)", ge=0.0
+    )
+    surface_normal_base: Vec3 = F(
+        (0.0, 0.0, 1.0), "SPEC §3.7: horizontal patient surface, normal pointing up (+z of base)"
+    )
+    pull_release_n: float = F(
+        2.0,
+        "with contact compensation on, a deliberate hand pull away from the patient beyond this (N, along the "
+        "surface normal) lets the probe lift although it is still in contact; 0 = the seed's fixture exactly "
+        "(about 8x the z deadband; assumed)",
+        ge=0.0,
+    )
+    pull_release_s: float = F(
+        0.1, "the pull must last this long before the probe may lift (a deliberate lift is a sustained pull; "
+        "it keeps noise peaks of the hand-force estimate from lifting the probe; assumed)", ge=0.0, le=2.0,
+    )
+    plane_point_m: Vec3 = F((0.0, 0.0, 0.0), "general plane fixture: a point on the plane (base frame)")
+    plane_normal: Vec3 = F((0.0, 0.0, 1.0), "general plane fixture: normal; motion along it is removed")
+    line_point_m: Vec3 = F((0.0, 0.0, 0.0), "general line fixture: a point on the line (base frame)")
+    line_direction: Vec3 = F((1.0, 0.0, 0.0), "general line fixture: direction; motion is kept along it")
+    line_stiffness_per_s: float = F(
+        5.0, "line/plane fixtures pull back toward the constraint at this rate (1/s) (assumed)", ge=0.0
+    )
+
+    @field_validator("kind")
+    @classmethod
+    def _registered(cls, v: str) -> str:
+        return registry.check_name("fixture", v)
+
+    @model_validator(mode="after")
+    def _check(self) -> FixtureParams:
+        if self.release_force_n >= self.engage_force_n:
+            raise ValueError(
+                f"release_force_n ({self.release_force_n}) must be below engage_force_n ({self.engage_force_n})"
+            )
+        for name in ("surface_normal_base", "plane_normal", "line_direction"):
+            if math.hypot(*getattr(self, name)) < 1e-9:
+                raise ValueError(f"{name} must be a non-zero vector")
+        return self
 
 
 def _unit(v: Vec, name: str) -> tuple[float, float, float]:
@@ -273,18 +328,22 @@ class LineFixture(Fixture):
         return v, True
 
 
+def _contact_halfspace(cfg: FixtureParams, period_s: float | None) -> ContactHalfSpace:
+    cycles = 1 if period_s is None else max(1, math.ceil(cfg.pull_release_s / period_s - 1e-9))
+    return ContactHalfSpace(cfg.surface_normal_base, cfg.engage_force_n, cfg.release_force_n,
+                            cfg.pull_release_n if cfg.pull_release_n > 0.0 else None, cycles)
+
+
+register = registry.register
+register("fixture", "contact_halfspace", None, _contact_halfspace, "SPEC §3.7")
+register("fixture", "plane", None,
+         lambda cfg, period_s: PlaneFixture(cfg.plane_point_m, cfg.plane_normal, cfg.line_stiffness_per_s))
+register("fixture", "line", None,
+         lambda cfg, period_s: LineFixture(cfg.line_point_m, cfg.line_direction, cfg.line_stiffness_per_s))
+register("fixture", "none", None, lambda cfg, period_s: NoFixture())
+del register
+
+
 def make_fixture(cfg: FixtureParams, period_s: float | None = None) -> Fixture:
-    """The fixture selected by ``cfg.kind``; ``period_s`` (the control period) sets the pull dwell in cycles."""
-    if cfg.kind == "contact_halfspace":
-        cycles = 1 if period_s is None else max(1, math.ceil(cfg.pull_release_s / period_s - 1e-9))
-        return ContactHalfSpace(cfg.surface_normal_base, cfg.engage_force_n, cfg.release_force_n,
-                                cfg.pull_release_n if cfg.pull_release_n > 0.0 else None, cycles)
-    if cfg.kind == "plane":
-        return PlaneFixture(cfg.plane_point_m, cfg.plane_normal, cfg.line_stiffness_per_s)
-    if cfg.kind == "line":
-        return LineFixture(cfg.line_point_m, cfg.line_direction, cfg.line_stiffness_per_s)
-    if cfg.kind == "none":
-        return NoFixture()
-    raise ValueError(
-        f"fixture.kind = {cfg.kind!r}: choose 'contact_halfspace', 'plane', 'line' or 'none'"
-    )
+    """The fixture registered as ``cfg.kind``; ``period_s`` (the control period) sets the pull dwell in cycles."""
+    return registry.get("fixture", cfg.kind).build(cfg, period_s)

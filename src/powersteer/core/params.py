@@ -2,8 +2,10 @@
 safety, the robot's home pose and the online probe re-fit; and :class:`ControllerParams`, the bundle the
 :class:`~powersteer.core.controller.Controller` takes (no twin physics, no device links).
 
-Every field has its default and that default's source (``F``); the root configuration
-(:mod:`powersteer.config`) composes these sections under their TOML keys.
+The laws', filters' and fixtures' sections are declared in their modules (each block registered,
+:mod:`powersteer.core.registry`) and re-exported here. Every field has its default and that default's
+source (``F``); the root configuration (:mod:`powersteer.config`) composes these sections under their
+TOML keys.
 """
 
 from __future__ import annotations
@@ -13,7 +15,17 @@ from typing import Literal
 
 from pydantic import model_validator
 
-from powersteer.core.schema import F, NonNegVec3, PosVec3, Section, Vec3
+from powersteer.core.filters import (
+    ButterworthParams,
+    FilterParams,
+    KalmanChannelParams,
+    OneEuroParams,
+    ScheduledChannelParams,
+    ScheduledParams,
+)
+from powersteer.core.fixtures import FixtureParams
+from powersteer.core.laws import DeadbandParams, LawParams, MassDamperParams, SigmoidParams
+from powersteer.core.schema import F, Section, Vec3
 
 __all__ = [
     "ControlParams",
@@ -154,172 +166,6 @@ class GravityParams(Section):
 
 
 # --------------------------------------------------------------------------------------------
-# Filters
-# --------------------------------------------------------------------------------------------
-class KalmanChannelParams(Section):
-    measurement_std: PosVec3 = F(
-        (0.3, 0.3, 0.08),
-        "literature.md §5.1: seed max |noise| 1.15/1.06/0.31 N over 10 s is ~3.5-4 sigma",
-    )
-    jerk_psd: PosVec3 = F(
-        (1.0e4, 1.0e4, 1.0e4),
-        "literature.md §3.3/§5.3: white-jerk spectral density q = 1e4 gives ~half the noise at ~2 Hz peak",
-    )
-    derivative_r_scale: float = F(
-        1.0,
-        "seed 9-state filter: R of the finite-difference derivatives = scale x their exact variance "
-        "(2 sigma²/dt², 6 sigma²/dt⁴); the seed tuned R by hand (SPEC §3.4)",
-        gt=0.0,
-    )
-
-
-class ButterworthParams(Section):
-    order: int = F(5, "SPEC §3.4: the seed compared a 5th-order Butterworth", ge=1, le=10)
-    cutoff_hz: float = F(5.0, "SPEC §3.4: 5 Hz cutoff", gt=0.0)
-
-
-class OneEuroParams(Section):
-    min_cutoff_hz: float = F(1.0, "literature.md §2: authors' starting point fc_min = 1 Hz", gt=0.0)
-    beta: float = F(0.0, "literature.md §2: authors' starting point beta = 0 (Hz per N/s)", ge=0.0)
-    d_cutoff_hz: float = F(1.0, "literature.md §2: reference default dcutoff = 1 Hz", gt=0.0)
-
-
-class ScheduledChannelParams(Section):
-    threshold: float = F(0.6, "schedule input magnitude (N; N·m on the torque channel) below which the cut-off "
-                         "is min_cutoff_hz: above the 5 Hz-smoothed noise (max ~0.35 N), below the law's 0.95 N "
-                         "deadband; a 10 N palpation then holds 10.5 N (1.5 N: 12.8 N; tuned on the twin)", ge=0.0)
-    span: float = F(1.0, "the cut-off reaches max_cutoff_hz at threshold + span (N; N·m on the torque channel); "
-                    "1.0 N (tuned on the twin, docs/bench)", gt=0.0)
-    lead_s: float = F(0.025, "prediction lead: the sensor-to-host latency (the FT-150 stream's 8.3 ms on the "
-                      "wire plus the URCap relay, protocols.md §2.2; ~10 ms) plus most of the 15 Hz low-pass's "
-                      "own 10.6 ms delay; 25 ms tuned on the twin (docs/bench)", ge=0.0, le=0.1)
-    interpolate: bool = F(False, "fade each sample's correction in over one sensor period instead of stepping "
-                          "the output (core/filters/scheduled.py): the 500 Hz command then has no 100 Hz "
-                          "staircase for the acceleration cap to clip (circles on the twin: ~240 capped cycles -> "
-                          "0, LDLJ -22.7 -> -21.1), but the hold's T/2 delay costs +1 ms lag and the stiff-grip "
-                          "margin (stable to 4500 instead of 6000 N/m; docs/README.md): off by default")
-
-
-class ScheduledParams(Section):
-    min_cutoff_hz: float = F(0.5, "cut-off at rest: 0.5 Hz smooths 100 Hz white noise by ~8x in sigma "
-                             "(first-order low-pass; tuned on the twin, docs/bench)", gt=0.0)
-    max_cutoff_hz: float = F(15.0, "cut-off while the hand pushes: 15 Hz (a 10.6 ms delay, which the lead "
-                             "predicts away) keeps the motion smooth; 50 Hz met the lag target with 3.5x the "
-                             "velocity jitter (tuned on the twin, docs/bench)", gt=0.0)
-    rate_cutoff_hz: float = F(3.0, "smoothing of the rate used for the lead: above the 0.5-2 Hz of hand "
-                              "guiding (tuned on the twin, docs/bench)", gt=0.0)
-    schedule_cutoff_hz: float = F(5.0, "smoothing of the measurement the schedule reads: a 5 Hz low-pass cuts "
-                                  "0.3 N white noise at 100 Hz to ~0.11 N (tuned on the twin, docs/bench)", gt=0.0)
-    wrist_force: ScheduledChannelParams = F(ScheduledChannelParams(), "hand force: thresholds in N")
-    wrist_torque: ScheduledChannelParams = F(
-        ScheduledChannelParams(threshold=0.11, span=0.18),
-        "hand torque: the force channel's N scaled by the 0.18 m grip radius of law.deadband.alpha_ang (N·m)",
-    )
-    probe_force: ScheduledChannelParams = F(
-        ScheduledChannelParams(threshold=1.0, span=1.0, lead_s=0.0, interpolate=False),
-        "probe force: threshold above the probe's noise (~0.3 N max); no lead, so the estimate subtracted from "
-        "each wrist sample (SPEC §3.5) is not pushed further ahead of that older sample; not interpolated (the "
-        "contact compensation and the force limit use its newest estimate)",
-    )
-
-
-FilterKind = Literal[
-    "seed_kalman", "kalman", "kalman_steady", "butterworth", "one_euro", "butter_kalman", "scheduled", "none"
-]
-
-
-class FilterParams(Section):
-    kind: FilterKind = F(
-        "scheduled",
-        "the bench's winner on the twin (docs/README.md, docs/bench/bench.md: the only configuration meeting all "
-        "five targets); the seed's 9-state Kalman filter (SPEC §3.4) is configs/seed.toml",
-    )
-    wrist_force: KalmanChannelParams = F(KalmanChannelParams(), "SPEC §3.4: hand-force filter")
-    wrist_torque: KalmanChannelParams = F(
-        KalmanChannelParams(measurement_std=(0.03, 0.03, 0.03), jerk_psd=(1.0e2, 1.0e2, 1.0e2)),
-        "SPEC §3.4: hand-torque filter; sigma 0.03 N·m is the issue's gravity-test torque noise",
-    )
-    probe_force: KalmanChannelParams = F(
-        KalmanChannelParams(measurement_std=(0.05, 0.05, 0.05)),
-        "SPEC §3.4: probe-force filter; 0.05 N sigma for a 3-axis probe sensor (assumed)",
-    )
-    butterworth: ButterworthParams = F(ButterworthParams(), "SPEC §3.4")
-    one_euro: OneEuroParams = F(OneEuroParams(), "literature.md §2")
-    scheduled: ScheduledParams = F(
-        ScheduledParams(), "core/filters/scheduled.py: low-pass scheduled on the force magnitude, with lead"
-    )
-
-
-# --------------------------------------------------------------------------------------------
-# Laws
-# --------------------------------------------------------------------------------------------
-class DeadbandParams(Section):
-    alpha_lin: PosVec3 = F((0.0125, 0.0125, 0.0125), "SPEC §3.6: alpha = 0.0125 (m/s)/N for x, y, z")
-    eta_force_n: NonNegVec3 = F((0.95, 0.95, 0.25), "SPEC §3.6: eta = 0.95 N (x, y), 0.25 N (z)")
-    alpha_ang: PosVec3 = F(
-        (0.4, 0.4, 0.4),
-        "not in the seed: matching the tip speed omega·r of a hand force F at an effective grip radius "
-        "r = 0.18 m to the linear law gives alpha / r² ≈ 0.4 (rad/s)/(N·m); measured on the twin, palpation "
-        "with probe-skin friction 0.2 stays stable up to 0.8 and oscillates at 1.25, so 0.4 keeps a 2x margin",
-    )
-    eta_torque_nm: NonNegVec3 = F(
-        (0.17, 0.17, 0.17),
-        "not in the seed: eta_torque = eta_xy · r with r = 0.18 m; above the wrist sensor's torque noise "
-        "(max ~0.1 N·m at sigma 0.03 N·m)",
-    )
-
-
-class SigmoidParams(Section):
-    form: Literal["logistic", "tanh"] = F(
-        "logistic",
-        "SPEC §3.6: the seed's sigmoid undershoots the linear law and is non-linear at the 0 m/s crossing; "
-        "a shifted logistic in |F| (literature.md §1 hypothesis, offset so v(0) = 0) does both; 'tanh' is "
-        "v = v_max·tanh(F / force_scale_n)",
-    )
-    v_max_mps: float = F(
-        0.15, "Finocchi-style sigmoid; parameters not in the seed (SPEC §3.6): saturation speed", gt=0.0
-    )
-    force_scale_n: float = F(
-        6.0, "tanh form: v = v_max·tanh(F / scale) reaches 0.76 v_max at F = scale (assumed)", gt=0.0
-    )
-    omega_max_rps: float = F(0.5, "angular counterpart of v_max (assumed)", gt=0.0)
-    torque_scale_nm: float = F(0.6, "angular counterpart of force_scale_n at r = 0.1 m (assumed)", gt=0.0)
-    force_center_n: float = F(
-        8.0,
-        "logistic form: half of v_max at |F| ≈ center; 8 N with width 2 N stays under the seed's linear law "
-        "for |F| > 1.2 N (assumed; the seed gives no numbers)",
-        gt=0.0,
-    )
-    force_width_n: float = F(2.0, "logistic form: width k⁻¹ of the logistic in force (assumed)", gt=0.0)
-    torque_center_nm: float = F(
-        0.8, "logistic form: angular counterpart of force_center_n at r = 0.1 m (assumed)", gt=0.0
-    )
-    torque_width_nm: float = F(
-        0.2, "logistic form: angular counterpart of force_width_n at r = 0.1 m (assumed)", gt=0.0
-    )
-
-
-class MassDamperParams(Section):
-    mass_kg: PosVec3 = F(
-        (0.5, 0.5, 0.5),
-        "ros2_control admittance form M dv/dt + D v = F; small M (time constant M/D = 6 ms) keeps coasting short",
-    )
-    damping_ns_per_m: PosVec3 = F(
-        (80.0, 80.0, 80.0), "1/alpha = 80 N·s/m: the seed's apparent damping (literature.md §3.1)"
-    )
-    inertia_kgm2: PosVec3 = F((0.005, 0.005, 0.005), "angular virtual inertia (r = 0.1 m scaling of mass)")
-    damping_nms_per_rad: PosVec3 = F((2.5, 2.5, 2.5), "1/alpha_ang = 2.5 N·m·s/rad (the deadband law's angular gain)")
-
-
-class LawParams(Section):
-    kind: Literal["deadband", "sigmoid", "mass_damper"] = F("deadband", "SPEC §3.6 eq. 10")
-    deadband: DeadbandParams = F(DeadbandParams(), "SPEC §3.6")
-    sigmoid: SigmoidParams = F(SigmoidParams(), "SPEC §3.6 (Finocchi comparison)")
-    mass_damper: MassDamperParams = F(MassDamperParams(), "peers.md §1 (ros2_control admittance)")
-    angular_enabled: bool = F(True, "torques map to angular velocity (SPEC §3.6)")
-
-
-# --------------------------------------------------------------------------------------------
 # Contact compensation and fixtures
 # --------------------------------------------------------------------------------------------
 class ContactParams(Section):
@@ -337,50 +183,6 @@ class ContactParams(Section):
     def _check(self) -> ContactParams:
         if self.gate_low_n >= self.gate_high_n:
             raise ValueError(f"gate_low_n ({self.gate_low_n}) must be below gate_high_n ({self.gate_high_n})")
-        return self
-
-
-class FixtureParams(Section):
-    kind: Literal["contact_halfspace", "plane", "line", "none"] = F(
-        "contact_halfspace", "SPEC §3.7: the seed's contact-triggered half-space"
-    )
-    engage_force_n: float = F(
-        1.0, "SPEC §3.7 threshold not given in the seed: 1 N is above probe-sensor noise (assumed)", gt=0.0
-    )
-    release_force_n: float = F(
-        0.5, "hysteresis so the fixture does not chatter at the threshold (assumed)", ge=0.0
-    )
-    surface_normal_base: Vec3 = F(
-        (0.0, 0.0, 1.0), "SPEC §3.7: horizontal patient surface, normal pointing up (+z of base)"
-    )
-    pull_release_n: float = F(
-        2.0,
-        "with contact compensation on, a deliberate hand pull away from the patient beyond this (N, along the "
-        "surface normal) lets the probe lift although it is still in contact; 0 = the seed's fixture exactly "
-        "(about 8x the z deadband; assumed)",
-        ge=0.0,
-    )
-    pull_release_s: float = F(
-        0.1, "the pull must last this long before the probe may lift (a deliberate lift is a sustained pull; "
-        "it keeps noise peaks of the hand-force estimate from lifting the probe; assumed)", ge=0.0, le=2.0,
-    )
-    plane_point_m: Vec3 = F((0.0, 0.0, 0.0), "general plane fixture: a point on the plane (base frame)")
-    plane_normal: Vec3 = F((0.0, 0.0, 1.0), "general plane fixture: normal; motion along it is removed")
-    line_point_m: Vec3 = F((0.0, 0.0, 0.0), "general line fixture: a point on the line (base frame)")
-    line_direction: Vec3 = F((1.0, 0.0, 0.0), "general line fixture: direction; motion is kept along it")
-    line_stiffness_per_s: float = F(
-        5.0, "line/plane fixtures pull back toward the constraint at this rate (1/s) (assumed)", ge=0.0
-    )
-
-    @model_validator(mode="after")
-    def _check(self) -> FixtureParams:
-        if self.release_force_n >= self.engage_force_n:
-            raise ValueError(
-                f"release_force_n ({self.release_force_n}) must be below engage_force_n ({self.engage_force_n})"
-            )
-        for name in ("surface_normal_base", "plane_normal", "line_direction"):
-            if math.hypot(*getattr(self, name)) < 1e-9:
-                raise ValueError(f"{name} must be a non-zero vector")
         return self
 
 

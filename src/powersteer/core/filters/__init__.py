@@ -1,14 +1,29 @@
 """Force-signal filters of the control core (SPEC §3.4): one streaming filter per 3-vector channel.
 
 Every filter has ``predict(dt)``, ``update(z)``, ``value``, ``reset(z0)``; ``run_batch`` runs the
-same streaming code over a recorded signal; ``make_filter`` builds one from the configuration.
+same streaming code over a recorded signal; ``make_filter`` builds one from the configuration
+(the filter registered as ``filter.kind``, :mod:`powersteer.core.registry`).
+
+Adding a filter: one module here with its parameter class (if it has parameters), the filter (a
+:class:`StreamFilter`), a ``build(filter_params, channel, sensor_rate_hz)`` and ``register("filter", name,
+params_cls, build)``, imported below.
 """
 
+# isort: off
+# the built-in filters, each module registering its kinds; this order is the registry's (and the bench's)
+from powersteer.core.filters import simple  # noqa: F401 - "none"
+from powersteer.core.filters import kalman  # noqa: F401 - "seed_kalman", "kalman", "kalman_steady"
+from powersteer.core.filters import butterworth  # noqa: F401 - "butterworth"
+from powersteer.core.filters import one_euro  # noqa: F401 - "one_euro"
+from powersteer.core.filters import butter_kalman  # noqa: F401 - "butter_kalman"
+from powersteer.core.filters import scheduled  # noqa: F401 - "scheduled"
+# isort: on
 from powersteer.core.filters.base import StreamFilter, check_measurement, check_period, run_batch
-from powersteer.core.filters.butterworth import ButterworthFilter, butterworth_sos
-from powersteer.core.filters.factory import CHANNELS, KINDS, make_filter, white_noise_gain
+from powersteer.core.filters.butterworth import ButterworthFilter, ButterworthParams, butterworth_sos
+from powersteer.core.filters.factory import CHANNELS, KINDS, FilterParams, make_filter, white_noise_gain
 from powersteer.core.filters.kalman import (
     ForceKalman,
+    KalmanChannelParams,
     SeedKalman,
     SteadyKalman,
     ca_transition,
@@ -19,8 +34,8 @@ from powersteer.core.filters.kalman import (
     white_jerk_q,
     white_jerk_q9,
 )
-from powersteer.core.filters.one_euro import OneEuro
-from powersteer.core.filters.scheduled import ScheduledLead
+from powersteer.core.filters.one_euro import OneEuro, OneEuroParams
+from powersteer.core.filters.scheduled import ScheduledChannelParams, ScheduledLead, ScheduledParams
 from powersteer.core.filters.simple import PassThrough, Series
 
 __all__ = [
@@ -29,6 +44,12 @@ __all__ = [
     "check_measurement",
     "check_period",
     "make_filter",
+    "FilterParams",
+    "KalmanChannelParams",
+    "ButterworthParams",
+    "OneEuroParams",
+    "ScheduledChannelParams",
+    "ScheduledParams",
     "CHANNELS",
     "KINDS",
     "SeedKalman",

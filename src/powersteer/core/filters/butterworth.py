@@ -15,11 +15,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import signal
 
 from powersteer.core.filters.base import StreamFilter, check_measurement
+from powersteer.core.registry import register
+from powersteer.core.schema import F, Section
 
-__all__ = ["ButterworthFilter", "butterworth_sos"]
+__all__ = ["ButterworthFilter", "butterworth_sos", "ButterworthParams"]
+
+
+class ButterworthParams(Section):
+    order: int = F(5, "SPEC §3.4: the seed compared a 5th-order Butterworth", ge=1, le=10)
+    cutoff_hz: float = F(5.0, "SPEC §3.4: 5 Hz cutoff", gt=0.0)
+
 
 _INF = math.inf
 
@@ -34,6 +41,8 @@ def butterworth_sos(order: int, cutoff_hz: float, sample_rate_hz: float) -> np.n
             f"butterworth cutoff_hz = {cutoff_hz} must be in (0, {nyq}) Hz, below half the sensor rate "
             f"({sample_rate_hz} Hz); lower filter.butterworth.cutoff_hz"
         )
+    from scipy import signal  # here: importing scipy.signal takes seconds, and only a design needs it
+
     return signal.butter(int(order), cutoff_hz, btype="low", output="sos", fs=sample_rate_hz)
 
 
@@ -54,6 +63,8 @@ class ButterworthFilter(StreamFilter):
             self.sos = self.sos / self.sos[:, 3:4]
         # per section: (b0, b1, b2, a1, a2)
         self._coef = [tuple(float(c) for c in row[[0, 1, 2, 4, 5]]) for row in self.sos]
+        from scipy import signal
+
         self._zi_unit = signal.sosfilt_zi(self.sos)  # steady state for a unit constant input
         self.reset()
 
@@ -91,3 +102,10 @@ class ButterworthFilter(StreamFilter):
     @property
     def value(self) -> np.ndarray:
         return np.array(self._y)
+
+
+def _build(cfg: Section, channel: str, rate_hz: float) -> ButterworthFilter:
+    return ButterworthFilter(cfg.butterworth.order, cfg.butterworth.cutoff_hz, rate_hz)
+
+
+register("filter", "butterworth", ButterworthParams, _build, "SPEC §3.4")

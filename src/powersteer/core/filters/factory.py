@@ -1,45 +1,63 @@
-"""Build a channel's filter from the configuration (``FilterParams.kind``)."""
+"""The ``filter`` parameter section and the factory: build a channel's filter from the registry (``filter.kind``).
+
+Each filter module registers its kinds (:mod:`powersteer.core.registry`); the section's sub-sections are the
+registered parameter classes (``[filter.butterworth]``, ...) after the per-channel noise sections the Kalman
+kinds share (``[filter.wrist_force]``, ...).
+"""
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
-from scipy import linalg, signal
+from pydantic import create_model, field_validator
 
+from powersteer.core import registry
 from powersteer.core.filters.base import StreamFilter
-from powersteer.core.filters.butterworth import ButterworthFilter
-from powersteer.core.filters.kalman import ForceKalman, SeedKalman, SteadyKalman
-from powersteer.core.filters.one_euro import OneEuro
-from powersteer.core.filters.scheduled import ScheduledLead
-from powersteer.core.filters.simple import PassThrough, Series
-from powersteer.core.params import FilterParams
+from powersteer.core.filters.butter_kalman import white_noise_gain
+from powersteer.core.filters.kalman import KalmanChannelParams
+from powersteer.core.schema import F, Section
 
-__all__ = ["make_filter", "CHANNELS", "KINDS", "white_noise_gain"]
+__all__ = ["make_filter", "CHANNELS", "KINDS", "white_noise_gain", "FilterParams"]
 
 #: the three filtered channels and their config attribute
 CHANNELS = ("wrist_force", "wrist_torque", "probe_force")
-KINDS = ("seed_kalman", "kalman", "kalman_steady", "butterworth", "one_euro", "butter_kalman", "scheduled", "none")
+#: the filters registered when the schema was built (:func:`powersteer.core.registry.names` for the current list)
+KINDS = registry.names("filter")
 
 
-def white_noise_gain(sos: np.ndarray) -> float:
-    """Output variance / input variance of a stable SOS filter for white input (Σ h[n]², exactly).
+class _FilterKind(Section):
+    kind: str = F(
+        "scheduled",
+        "the bench's winner on the twin (docs/README.md, docs/bench/bench.md: the only configuration meeting all "
+        "five targets); the seed's 9-state Kalman filter (SPEC §3.4) is configs/seed.toml",
+    )
+    wrist_force: KalmanChannelParams = F(KalmanChannelParams(), "SPEC §3.4: hand-force filter")
+    wrist_torque: KalmanChannelParams = F(
+        KalmanChannelParams(measurement_std=(0.03, 0.03, 0.03), jerk_psd=(1.0e2, 1.0e2, 1.0e2)),
+        "SPEC §3.4: hand-torque filter; sigma 0.03 N·m is the issue's gravity-test torque noise",
+    )
+    probe_force: KalmanChannelParams = F(
+        KalmanChannelParams(measurement_std=(0.05, 0.05, 0.05)),
+        "SPEC §3.4: probe-force filter; 0.05 N sigma for a 3-axis probe sensor (assumed)",
+    )
 
-    From the state-space form (A, B, C, D): var = C X Cᵀ + D², X = A X Aᵀ + B Bᵀ (discrete Lyapunov).
-    """
-    a, b, c, d = signal.tf2ss(*signal.sos2tf(sos))
-    x = linalg.solve_discrete_lyapunov(a, b @ b.T)
-    return float((c @ x @ c.T + d @ d.T)[0, 0])
+    @field_validator("kind")
+    @classmethod
+    def _registered(cls, v: str) -> str:
+        return registry.check_name("filter", v)
 
 
-def make_filter(cfg: FilterParams, channel: str, sensor_rate_hz: float) -> StreamFilter:
-    """The filter ``cfg.kind`` for one channel ("wrist_force", "wrist_torque" or "probe_force").
+#: the ``filter`` section: ``kind``, the per-channel noise, one sub-section per registered filter that has one
+FilterParams = create_model("FilterParams", __base__=_FilterKind, __module__=__name__,
+                            **registry.section_fields("filter"))
 
-    ``sensor_rate_hz`` is the channel's nominal sensor rate: it sets the nominal period (used when
-    an update follows no prediction, and for the steady-state gain) and the Butterworth design rate.
-    "butter_kalman" is the Butterworth followed by the force-only Kalman filter; the Kalman stage's
-    measurement noise is the Butterworth's output noise for white sensor noise σ
-    (σ·√(Σh²), :func:`white_noise_gain`), so it mainly upsamples and predicts.
+
+def make_filter(cfg: Section, channel: str, sensor_rate_hz: float) -> StreamFilter:
+    """The filter registered as ``cfg.kind`` for one channel ("wrist_force", "wrist_torque" or "probe_force").
+
+    ``cfg``: the ``filter`` parameters. ``sensor_rate_hz`` is the channel's nominal sensor rate: it sets the
+    nominal period (used when an update follows no prediction, and for the steady-state gain) and the
+    Butterworth design rate.
     """
     if channel not in CHANNELS:
         raise ValueError(f"unknown filter channel {channel!r}; use one of {', '.join(CHANNELS)}")
@@ -49,33 +67,9 @@ def make_filter(cfg: FilterParams, channel: str, sensor_rate_hz: float) -> Strea
         rate = math.nan
     if not 0.0 < rate < math.inf:
         raise ValueError(f"sensor_rate_hz must be a positive finite number, got {sensor_rate_hz!r}")
-    period = 1.0 / rate
-    ch = getattr(cfg, channel)
-    sigma = np.array(ch.measurement_std, dtype=np.float64)
-    q = np.array(ch.jerk_psd, dtype=np.float64)
-    kind = cfg.kind
-    if kind == "seed_kalman":
-        return SeedKalman(period, sigma, q, ch.derivative_r_scale)
-    if kind == "kalman":
-        return ForceKalman(period, sigma, q)
-    if kind == "kalman_steady":
-        return SteadyKalman(period, sigma, q)
-    if kind == "butterworth":
-        return ButterworthFilter(cfg.butterworth.order, cfg.butterworth.cutoff_hz, rate)
-    if kind == "one_euro":
-        oe = cfg.one_euro
-        return OneEuro(period, oe.min_cutoff_hz, oe.beta, oe.d_cutoff_hz)
-    if kind == "scheduled":
-        sc = cfg.scheduled
-        sch = getattr(sc, channel)
-        return ScheduledLead(period, min_cutoff_hz=sc.min_cutoff_hz, max_cutoff_hz=sc.max_cutoff_hz,
-                             rate_cutoff_hz=sc.rate_cutoff_hz, schedule_cutoff_hz=sc.schedule_cutoff_hz,
-                             threshold=sch.threshold, span=sch.span,
-                             lead_s=sch.lead_s, interpolate=sch.interpolate)
-    if kind == "butter_kalman":
-        bw = ButterworthFilter(cfg.butterworth.order, cfg.butterworth.cutoff_hz, rate)
-        kf = ForceKalman(period, sigma * math.sqrt(white_noise_gain(bw.sos)), q)
-        return Series(bw, kf, kind="butter_kalman")
-    if kind == "none":
-        return PassThrough(period)
-    raise ValueError(f"unknown filter kind {kind!r}; use one of {', '.join(KINDS)}")
+    try:
+        entry = registry.get("filter", cfg.kind)
+    except ValueError:
+        known = ", ".join(registry.names("filter"))
+        raise ValueError(f"unknown filter kind {cfg.kind!r}; use one of {known}") from None
+    return entry.build(cfg, channel, rate)

@@ -42,9 +42,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import lapack, solve_discrete_are
 
 from powersteer.core.filters.base import StreamFilter, check_measurement
+from powersteer.core.registry import register
+from powersteer.core.schema import F, PosVec3, Section
 
 __all__ = [
     "ca_transition",
@@ -57,13 +58,43 @@ __all__ = [
     "SeedKalman",
     "ForceKalman",
     "SteadyKalman",
+    "KalmanChannelParams",
+    "channel_arrays",
 ]
+
+
+class KalmanChannelParams(Section):
+    measurement_std: PosVec3 = F(
+        (0.3, 0.3, 0.08),
+        "literature.md §5.1: seed max |noise| 1.15/1.06/0.31 N over 10 s is ~3.5-4 sigma",
+    )
+    jerk_psd: PosVec3 = F(
+        (1.0e4, 1.0e4, 1.0e4),
+        "literature.md §3.3/§5.3: white-jerk spectral density q = 1e4 gives ~half the noise at ~2 Hz peak",
+    )
+    derivative_r_scale: float = F(
+        1.0,
+        "seed 9-state filter: R of the finite-difference derivatives = scale x their exact variance "
+        "(2 sigma²/dt², 6 sigma²/dt⁴); the seed tuned R by hand (SPEC §3.4)",
+        gt=0.0,
+    )
+
 
 _INF = math.inf
 #: entries kept per filter in the interval-keyed caches of A(T), Q(T) and R(h1, h0) (a 30 s tour
 #: meets ~30 distinct intervals and ~60 interval pairs); a full cache is emptied and refilled
 _CACHE_MAX = 256
-_dposv = lapack.dposv  # Cholesky solve of a symmetric positive-definite system (LAPACK)
+_dposv = None  # LAPACK dposv (a Cholesky solve of a symmetric positive-definite system), bound by _load_lapack
+
+
+def _load_lapack() -> None:
+    """Bind scipy's LAPACK dposv on the first filter built (importing scipy takes seconds; the schema's
+    readers need none of it)."""
+    global _dposv
+    if _dposv is None:
+        from scipy.linalg import lapack
+
+        _dposv = lapack.dposv
 
 # Exponent/coefficient tables: A9(T) = _A_COEF * T**_A_POW, Q9(T) = q-mask * _Q_COEF * T**_Q_POW
 _A_POW = np.zeros((9, 9))
@@ -156,6 +187,8 @@ def dare_gain(dt: float, q: float, r: float) -> tuple[np.ndarray, np.ndarray]:
     ``P`` solves the filter Riccati equation P = A P Aᵀ − A P Hᵀ (H P Hᵀ + R)⁻¹ H P Aᵀ + Q, via
     ``scipy.linalg.solve_discrete_are(A.T, H.T, Q, R)`` (literature.md §5.3); K∞ = P Hᵀ (H P Hᵀ + R)⁻¹.
     """
+    from scipy.linalg import solve_discrete_are
+
     a = ca_transition(dt)
     h = np.array([[1.0, 0.0, 0.0]])
     p = solve_discrete_are(a.T, h.T, white_jerk_q(dt, q), np.array([[r]]))
@@ -187,6 +220,7 @@ class _CAKalman(StreamFilter):
         jerk_psd: np.ndarray,
         P0: np.ndarray | None = None,
     ) -> None:
+        _load_lapack()
         super().__init__(nominal_period_s)
         self.sigma = _positive3(measurement_std, "measurement_std")
         self.jerk_psd = _positive3(jerk_psd, "jerk_psd")
@@ -480,3 +514,27 @@ class SteadyKalman(_CAKalman):
     def P(self) -> np.ndarray:  # the steady filter carries no covariance
         raise AttributeError("the steady-state filter carries no covariance; use P0 (the DARE prior)")
 
+
+def channel_arrays(cfg: Section, channel: str) -> tuple[np.ndarray, np.ndarray]:
+    """(measurement sigma, jerk PSD) of one channel's section of the ``filter`` parameters."""
+    ch = getattr(cfg, channel)
+    return np.array(ch.measurement_std, dtype=np.float64), np.array(ch.jerk_psd, dtype=np.float64)
+
+
+def _build_seed(cfg: Section, channel: str, rate_hz: float) -> SeedKalman:
+    sigma, q = channel_arrays(cfg, channel)
+    return SeedKalman(1.0 / rate_hz, sigma, q, getattr(cfg, channel).derivative_r_scale)
+
+
+def _build_kalman(cfg: Section, channel: str, rate_hz: float) -> ForceKalman:
+    return ForceKalman(1.0 / rate_hz, *channel_arrays(cfg, channel))
+
+
+def _build_steady(cfg: Section, channel: str, rate_hz: float) -> SteadyKalman:
+    return SteadyKalman(1.0 / rate_hz, *channel_arrays(cfg, channel))
+
+
+# the three read the filter section's per-channel noise (filter.wrist_force, ...), no section of their own
+register("filter", "seed_kalman", None, _build_seed, "SPEC §3.4: the seed's 9-state filter")
+register("filter", "kalman", None, _build_kalman, "literature.md §3.3: force-only constant-acceleration filter")
+register("filter", "kalman_steady", None, _build_steady, "its steady-state gain")

@@ -20,8 +20,17 @@ import math
 import numpy as np
 
 from powersteer.core.filters.base import StreamFilter, check_measurement, smoothing_factor
+from powersteer.core.registry import register
+from powersteer.core.schema import F, Section
 
-__all__ = ["OneEuro"]
+__all__ = ["OneEuro", "OneEuroParams"]
+
+
+class OneEuroParams(Section):
+    min_cutoff_hz: float = F(1.0, "literature.md §2: authors' starting point fc_min = 1 Hz", gt=0.0)
+    beta: float = F(0.0, "literature.md §2: authors' starting point beta = 0 (Hz per N/s)", ge=0.0)
+    d_cutoff_hz: float = F(1.0, "literature.md §2: reference default dcutoff = 1 Hz", gt=0.0)
+
 
 _INF = math.inf
 
@@ -89,3 +98,11 @@ class OneEuro(StreamFilter):
     @property
     def value(self) -> np.ndarray:
         return np.array(self._xh)
+
+
+def _build(cfg: Section, channel: str, rate_hz: float) -> OneEuro:
+    oe = cfg.one_euro
+    return OneEuro(1.0 / rate_hz, oe.min_cutoff_hz, oe.beta, oe.d_cutoff_hz)
+
+
+register("filter", "one_euro", OneEuroParams, _build, "literature.md §2")

@@ -54,8 +54,50 @@ import math
 import numpy as np
 
 from powersteer.core.filters.base import StreamFilter, check_measurement, smoothing_factor
+from powersteer.core.registry import register
+from powersteer.core.schema import F, Section
 
-__all__ = ["ScheduledLead"]
+__all__ = ["ScheduledLead", "ScheduledChannelParams", "ScheduledParams"]
+
+
+class ScheduledChannelParams(Section):
+    threshold: float = F(0.6, "schedule input magnitude (N; N·m on the torque channel) below which the cut-off "
+                         "is min_cutoff_hz: above the 5 Hz-smoothed noise (max ~0.35 N), below the law's 0.95 N "
+                         "deadband; a 10 N palpation then holds 10.5 N (1.5 N: 12.8 N; tuned on the twin)", ge=0.0)
+    span: float = F(1.0, "the cut-off reaches max_cutoff_hz at threshold + span (N; N·m on the torque channel); "
+                    "1.0 N (tuned on the twin, docs/bench)", gt=0.0)
+    lead_s: float = F(0.025, "prediction lead: the sensor-to-host latency (the FT-150 stream's 8.3 ms on the "
+                      "wire plus the URCap relay, protocols.md §2.2; ~10 ms) plus most of the 15 Hz low-pass's "
+                      "own 10.6 ms delay; 25 ms tuned on the twin (docs/bench)", ge=0.0, le=0.1)
+    interpolate: bool = F(False, "fade each sample's correction in over one sensor period instead of stepping "
+                          "the output (core/filters/scheduled.py): the 500 Hz command then has no 100 Hz "
+                          "staircase for the acceleration cap to clip (circles on the twin: ~240 capped cycles -> "
+                          "0, LDLJ -22.7 -> -21.1), but the hold's T/2 delay costs +1 ms lag and the stiff-grip "
+                          "margin (stable to 4500 instead of 6000 N/m; docs/README.md): off by default")
+
+
+class ScheduledParams(Section):
+    min_cutoff_hz: float = F(0.5, "cut-off at rest: 0.5 Hz smooths 100 Hz white noise by ~8x in sigma "
+                             "(first-order low-pass; tuned on the twin, docs/bench)", gt=0.0)
+    max_cutoff_hz: float = F(15.0, "cut-off while the hand pushes: 15 Hz (a 10.6 ms delay, which the lead "
+                             "predicts away) keeps the motion smooth; 50 Hz met the lag target with 3.5x the "
+                             "velocity jitter (tuned on the twin, docs/bench)", gt=0.0)
+    rate_cutoff_hz: float = F(3.0, "smoothing of the rate used for the lead: above the 0.5-2 Hz of hand "
+                              "guiding (tuned on the twin, docs/bench)", gt=0.0)
+    schedule_cutoff_hz: float = F(5.0, "smoothing of the measurement the schedule reads: a 5 Hz low-pass cuts "
+                                  "0.3 N white noise at 100 Hz to ~0.11 N (tuned on the twin, docs/bench)", gt=0.0)
+    wrist_force: ScheduledChannelParams = F(ScheduledChannelParams(), "hand force: thresholds in N")
+    wrist_torque: ScheduledChannelParams = F(
+        ScheduledChannelParams(threshold=0.11, span=0.18),
+        "hand torque: the force channel's N scaled by the 0.18 m grip radius of law.deadband.alpha_ang (N·m)",
+    )
+    probe_force: ScheduledChannelParams = F(
+        ScheduledChannelParams(threshold=1.0, span=1.0, lead_s=0.0, interpolate=False),
+        "probe force: threshold above the probe's noise (~0.3 N max); no lead, so the estimate subtracted from "
+        "each wrist sample (SPEC §3.5) is not pushed further ahead of that older sample; not interpolated (the "
+        "contact compensation and the force limit use its newest estimate)",
+    )
+
 
 _INF = math.inf
 
@@ -164,3 +206,15 @@ class ScheduledLead(StreamFilter):
     @property
     def value(self) -> np.ndarray:
         return np.array(self.value_list())
+
+
+def _build(cfg: Section, channel: str, rate_hz: float) -> ScheduledLead:
+    sc = cfg.scheduled
+    sch = getattr(sc, channel)
+    return ScheduledLead(1.0 / rate_hz, min_cutoff_hz=sc.min_cutoff_hz, max_cutoff_hz=sc.max_cutoff_hz,
+                         rate_cutoff_hz=sc.rate_cutoff_hz, schedule_cutoff_hz=sc.schedule_cutoff_hz,
+                         threshold=sch.threshold, span=sch.span, lead_s=sch.lead_s, interpolate=sch.interpolate)
+
+
+register("filter", "scheduled", ScheduledParams, _build,
+         "core/filters/scheduled.py: low-pass scheduled on the force magnitude, with lead")

@@ -7,8 +7,13 @@ import math
 import numpy as np
 
 from powersteer.core.filters.base import StreamFilter, check_measurement
+from powersteer.core.registry import register
 
 __all__ = ["PassThrough", "Series"]
+
+
+
+
 
 _INF = math.inf
 
@@ -69,3 +74,6 @@ class Series(StreamFilter):
 
     def value_list(self) -> list[float]:
         return self.second.value_list()
+
+
+register("filter", "none", None, lambda cfg, channel, rate_hz: PassThrough(1.0 / rate_hz), "no filtering")
