@@ -29,6 +29,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from pydantic_core import PydanticCustomError
+
 from powersteer.core.schema import F, Section
 
 __all__ = ["Entry", "KINDS", "register", "unregister", "names", "get", "check_name", "section_fields", "params_of"]
@@ -96,8 +98,13 @@ def get(kind: str, name: str) -> Entry:
 
 
 def check_name(kind: str, name: str) -> str:
-    """``name`` if registered (the configuration's ``kind`` validator), else the ValueError of :func:`get`."""
-    return get(kind, name).name
+    """``name`` if registered (the configuration's ``kind`` validator), else a ValueError listing the registered
+    names (worded for the configuration's message, which already names the key and the value)."""
+    table = _table(kind)
+    if name not in table:
+        raise PydanticCustomError("registered_kind", "not a registered {what}; choose one of {known}",
+                                  {"what": KINDS[kind], "known": ", ".join(table)})
+    return name
 
 
 def section_fields(kind: str) -> dict[str, Any]:
