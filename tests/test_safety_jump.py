@@ -13,11 +13,12 @@ import math
 import numpy as np
 import pytest
 
-from powersteer.config import Config, SafetyConfig
+from powersteer.config import Config
+from powersteer.core.params import SafetyParams
 from powersteer.core.safety import SafetySupervisor
 from powersteer.core.types import Reason
 
-CFG = SafetyConfig()
+CFG = SafetyParams()
 PERIOD = 0.002
 DT = 0.01   # the wrist sensor's 100 Hz
 _frames = Config().frames
@@ -159,7 +160,7 @@ def test_a_corrected_probe_widens_the_probe_jump_bound(corrected, step_n, fault)
 def test_attaching_a_correction_tells_the_safety_supervisor():
     from powersteer.core.controller import Controller
 
-    ctl = Controller(Config())
+    ctl = Controller(Config().controller_params())
     assert ctl.safety.probe_corrected is False
     ctl.probe_correction = lambda p: p
     assert ctl.safety.probe_corrected is True
