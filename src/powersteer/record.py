@@ -62,8 +62,8 @@ from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 from pydantic_core import from_json, to_json
 
-from powersteer.config import RecordConfig
 from powersteer.core.types import Command, ProbeSample, RobotState, WrenchSample
+from powersteer.devices.params import RecordParams
 
 __all__ = [
     "TOPIC_WRIST_RAW",
@@ -259,9 +259,9 @@ class Recorder:
     """
 
     def __init__(
-        self, path: str | Path, metadata: Mapping[str, Any] | None = None, config: RecordConfig | None = None
+        self, path: str | Path, metadata: Mapping[str, Any] | None = None, config: RecordParams | None = None
     ) -> None:
-        cfg = config if config is not None else RecordConfig()
+        cfg = config if config is not None else RecordParams()
         self.path = Path(path)
         if not self.path.parent.is_dir():
             raise ValueError(f"recorder: directory {self.path.parent} does not exist; create it first")

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from powersteer.config import DevicesConfig
 from powersteer.devices.loadcell import LoadCellReader
+from powersteer.devices.params import DevicesParams
 from powersteer.devices.reader import SensorReader
 from powersteer.devices.robotiq import RobotiqSerialReader, RobotiqTcpReader
 from powersteer.devices.variense import VarienseReader
@@ -30,13 +30,13 @@ PROBE_SPECS = (
 )
 
 
-def _devices(cfg: Any) -> DevicesConfig:
+def _devices(cfg: Any) -> DevicesParams:
     if cfg is None:
-        return DevicesConfig()
-    if isinstance(cfg, DevicesConfig):
+        return DevicesParams()
+    if isinstance(cfg, DevicesParams):
         return cfg
     dev = getattr(cfg, "devices", None)
-    if isinstance(dev, DevicesConfig):
+    if isinstance(dev, DevicesParams):
         return dev
     raise ValueError(f"expected a powersteer Config (or its .devices), got {type(cfg).__name__}")
 

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from powersteer.config import DevicesConfig
 from powersteer.core.types import ProbeSample
+from powersteer.devices.params import DevicesParams
 from powersteer.devices.reader import SerialReader
 from powersteer.protocols import loadcell as lc
 
@@ -74,7 +74,7 @@ class LoadCellHealth:
         self.min_check_counts = int(min_check_counts)
 
     @classmethod
-    def from_config(cls, devices: DevicesConfig) -> LoadCellHealth:
+    def from_config(cls, devices: DevicesParams) -> LoadCellHealth:
         d = devices
         return cls(d.loadcell_gain_n_per_count, d.loadcell_offset_counts, d.loadcell_adc_max_count,
                    d.loadcell_adc_reference_v, d.loadcell_stuck_max_counts, d.loadcell_response_tolerance,
@@ -188,7 +188,7 @@ class LoadCellReader(SerialReader[ProbeSample]):
         gain_n_per_count: float | None = None,
         offset_counts: float | None = None,
         *,
-        devices: DevicesConfig | None = None,
+        devices: DevicesParams | None = None,
     ) -> None:
         super().__init__(device, baud, devices)
         d = self.cfg

@@ -38,8 +38,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar, Generic, TypeVar
 
-from powersteer.config import DevicesConfig
 from powersteer.devices.errors import DeviceError
+from powersteer.devices.params import DevicesParams
 from powersteer.devices.statetable import StateTable
 from powersteer.protocols._stream import StreamDecoder
 
@@ -116,12 +116,12 @@ class SensorReader(Generic[S]):
     kind: ClassVar[str] = "sensor"
     hint: ClassVar[str] = "check the cable and the device"
 
-    def __init__(self, address: str, devices: DevicesConfig | None = None) -> None:
+    def __init__(self, address: str, devices: DevicesParams | None = None) -> None:
         if devices is None:
-            devices = DevicesConfig()
-        if not isinstance(devices, DevicesConfig):
+            devices = DevicesParams()
+        if not isinstance(devices, DevicesParams):
             raise ValueError(
-                f"{self.kind}: devices must be a powersteer.config.DevicesConfig (cfg.devices), "
+                f"{self.kind}: devices must be a powersteer.config.DevicesParams (cfg.devices), "
                 f"got {type(devices).__name__}"
             )
         self.address = address
@@ -442,7 +442,7 @@ class SerialReader(SensorReader[S]):
     is flushed on every open, so bytes that piled up while nobody read are not taken for new data.
     """
 
-    def __init__(self, device: str, baud: int, devices: DevicesConfig | None = None) -> None:
+    def __init__(self, device: str, baud: int, devices: DevicesParams | None = None) -> None:
         if not isinstance(device, str) or not device:
             raise ValueError(
                 f"{self.kind}: the serial device must be a path such as /dev/ttyUSB0, got {device!r}"

@@ -22,9 +22,9 @@ import time
 
 import numpy as np
 
-from powersteer.config import DevicesConfig
 from powersteer.core.types import WrenchSample
 from powersteer.devices.errors import DeviceError
+from powersteer.devices.params import DevicesParams
 from powersteer.devices.reader import SensorReader, SerialReader
 from powersteer.protocols import robotiq as rq
 
@@ -83,7 +83,7 @@ class RobotiqTcpReader(SensorReader[WrenchSample]):
         port: int = 63351,
         cmd_port: int = 63350,
         *,
-        devices: DevicesConfig | None = None,
+        devices: DevicesParams | None = None,
     ) -> None:
         if not isinstance(host, str) or not host:
             raise ValueError(f"robotiq-tcp: host must be the robot's address, got {host!r}")
@@ -178,7 +178,7 @@ class RobotiqSerialReader(SerialReader[WrenchSample]):
         baud: int = 19200,
         *,
         slave_id: int | None = None,
-        devices: DevicesConfig | None = None,
+        devices: DevicesParams | None = None,
     ) -> None:
         super().__init__(device, baud, devices)
         sid = self.cfg.robotiq_slave_id if slave_id is None else slave_id

@@ -50,11 +50,12 @@ import socket
 import threading
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from powersteer.config import Config
+if TYPE_CHECKING:  # the root schema, for annotations only
+    from powersteer.config import Config
 from powersteer.core.types import RobotState
 from powersteer.devices.errors import DeviceError
 from powersteer.protocols import dashboard as db
@@ -294,7 +295,7 @@ class URRobot:
 
     def __init__(self, host: str, cfg: Config, *, connect_timeout_s: float | None = None,
                  upper_range_registers: bool = False) -> None:
-        if not isinstance(cfg, Config):
+        if not all(hasattr(cfg, k) for k in ("robot", "devices", "safety")):  # the root schema's sections
             raise ValueError(f"URRobot needs a powersteer.config.Config, got {type(cfg).__name__}")
         if not host:
             raise ValueError("URRobot: host is empty; set robot.host to the robot's IP address")

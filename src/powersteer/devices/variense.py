@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from powersteer.config import DevicesConfig
 from powersteer.core.types import ProbeSample
+from powersteer.devices.params import DevicesParams
 from powersteer.devices.reader import SerialReader
 from powersteer.protocols import variense as vp
 
@@ -35,7 +35,7 @@ class VarienseReader(SerialReader[ProbeSample]):
         baud: int = 9600,
         layout: str = "auto",
         *,
-        devices: DevicesConfig | None = None,
+        devices: DevicesParams | None = None,
     ) -> None:
         if layout not in ("auto", "public", "seed"):
             raise ValueError(

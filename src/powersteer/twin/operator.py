@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from powersteer.config import OperatorConfig
+from powersteer.twin.params import OperatorParams
 
 __all__ = ["HandIntent", "OperatorModel"]
 
@@ -53,7 +53,7 @@ class HandIntent:
 
 
 class OperatorModel:
-    def __init__(self, cfg: OperatorConfig):
+    def __init__(self, cfg: OperatorParams):
         self.cfg = cfg
         self.grip = False
         self.force = np.zeros(3)    # last applied, at the handle, base frame

@@ -29,11 +29,13 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
-from powersteer.config import Config
+if TYPE_CHECKING:  # the root schema, for annotations only
+    from powersteer.config import Config
 from powersteer.twin.world import World, rotation_error, rotvec_to_matrix
 
 __all__ = ["UrControllerEmulation", "trapezoid"]

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from powersteer.config import ScenarioParams
 from powersteer.twin.operator import HandIntent
+from powersteer.twin.params import ScenarioParams
 
 __all__ = ["SCENARIOS", "ScenarioContext", "ScenarioDef", "ScenarioRun", "Segment", "scenario_names"]
 

@@ -24,14 +24,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from powersteer.config import (
-    CableDragConfig,
-    CompliantHousingConfig,
-    LoadCellModelConfig,
-    ProbeSensorModelConfig,
-    WristSensorModelConfig,
-)
 from powersteer.core.types import ProbeSample, WrenchSample
+from powersteer.twin.params import (
+    CableDragParams,
+    CompliantHousingParams,
+    LoadCellModelParams,
+    ProbeSensorModelParams,
+    WristSensorModelParams,
+)
 
 __all__ = [
     "LoadCellModel", "LoadCellSample", "ProbeSensorModel", "SampleClock", "WristSensorModel", "housing_of_day",
@@ -93,7 +93,7 @@ class _Delayed:
 class WristSensorModel:
     """6-axis wrist sensor: truth + cable drag + bias + white noise, zero offset, quantisation."""
 
-    def __init__(self, cfg: WristSensorModelConfig, rate_hz: float, rng: np.random.Generator):
+    def __init__(self, cfg: WristSensorModelParams, rate_hz: float, rng: np.random.Generator):
         self.clock = SampleClock(rate_hz)
         self.out = _Delayed(cfg.latency_s)
         self.rng = rng
@@ -104,7 +104,7 @@ class WristSensorModel:
         self._partly = bool(np.any(res > 0)) and not self._quantised
         self.res = np.where(res > 0, res, 1.0)
         self._res_mask = res > 0
-        self.cable: CableDragConfig = cfg.cable
+        self.cable: CableDragParams = cfg.cable
         self.offset = np.zeros(6)     # software zero (Robotiq "SET ZRO" copies the current reading)
         self.last_raw = np.zeros(6)   # newest reading before the software zero
         self.noise_enabled = True
@@ -140,7 +140,7 @@ class WristSensorModel:
         return self.out.pop(now)
 
 
-def housing_of_day(cc: CompliantHousingConfig) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+def housing_of_day(cc: CompliantHousingParams) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
     """Gain matrix, play widths (N), creep time constant (s) and preload (N) of the compliant housing
     on day ``cc.day``: day 0 is the configured housing; a later day re-seats it (SPEC §4: the
     characterisation drifted after the probe was handled), drawn from the ``day_*`` spreads."""
@@ -160,7 +160,7 @@ def housing_of_day(cc: CompliantHousingConfig) -> tuple[np.ndarray, np.ndarray, 
 class ProbeSensorModel:
     """3-axis probe sensor; 'healthy' or 'compliant' (hysteretic, cross-coupled housing, seed Fig. 6)."""
 
-    def __init__(self, cfg: ProbeSensorModelConfig, rate_hz: float, rng: np.random.Generator):
+    def __init__(self, cfg: ProbeSensorModelParams, rate_hz: float, rng: np.random.Generator):
         self.clock = SampleClock(rate_hz)
         self.dt = 1.0 / rate_hz
         self.out = _Delayed(cfg.latency_s)
@@ -210,7 +210,7 @@ class ProbeSensorModel:
 class LoadCellModel:
     """1-axis load cell → amplifier → 10-bit ADC; 'saturated' reproduces the seed's broken cell (SPEC §2)."""
 
-    def __init__(self, cfg: LoadCellModelConfig, rng: np.random.Generator):
+    def __init__(self, cfg: LoadCellModelParams, rng: np.random.Generator):
         self.clock = SampleClock(cfg.rate_hz)
         self.out = _Delayed(cfg.latency_s)
         self.rng = rng

@@ -31,11 +31,13 @@ from __future__ import annotations
 
 import math
 import os
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
-from powersteer.config import Config
+if TYPE_CHECKING:  # the root schema, for annotations only
+    from powersteer.config import Config
 from powersteer.core.types import ProbeSample, RobotState, WrenchSample
 from powersteer.twin.operator import HandIntent, OperatorModel
 from powersteer.twin.robot import UrControllerEmulation, pose_from_site, pose_list_from_site
@@ -90,7 +92,7 @@ class Twin:
     """See the module docstring."""
 
     def __init__(self, cfg: Config, scenario: str = "static", seed: int = 0, phantom: bool | None = None):
-        if not isinstance(cfg, Config):
+        if not all(hasattr(cfg, k) for k in ("twin", "control", "robot", "frames")):  # the root schema's sections
             raise ValueError(
                 f"Twin needs a powersteer.config.Config, got {type(cfg).__name__}; use load_config()"
             )

@@ -24,13 +24,15 @@ import math
 import os
 from dataclasses import dataclass
 from importlib import resources
+from typing import TYPE_CHECKING
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # off-screen rendering without a display
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from powersteer.config import Config  # noqa: E402
+if TYPE_CHECKING:  # the root schema, for annotations only
+    from powersteer.config import Config
 
 __all__ = [
     "ARM_BODIES",
