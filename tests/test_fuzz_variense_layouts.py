@@ -12,6 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from powersteer.protocols import variense as vr
+from splice_helpers import two_parses
 
 FUZZ = settings(max_examples=int(os.environ.get("POWERSTEER_FUZZ_EXAMPLES", "200")), deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
@@ -45,7 +46,9 @@ def test_layout_stream_of_frames_and_garbage_never_raises(layout, items, cuts):
     assert all(g.layout == layout for g in got)
     # every byte is a decoded frame, discarded, or still pending
     assert len(got) * SIZE[layout] + dec.bytes_discarded + dec.pending == len(data)
-    # a frame followed by nothing or by another good frame is never lost to the garbage before it
+    # a stream of frames alone (one parse: see splice_helpers.two_parses) loses none: each is delivered once the
+    # next one starts (or, while another alignment inside it passes its first checks, up to two frames later)
     n_frames = sum(1 for x in items if not isinstance(x, bytes))
-    if n_frames and not isinstance(items[-1], bytes) and all(not isinstance(x, bytes) for x in items):
-        assert len(got) == n_frames
+    if n_frames and all(not isinstance(x, bytes) for x in items) and not two_parses(layout, data):
+        assert n_frames - 3 <= len(got) <= n_frames - 1 and dec.frames_bad == 0
+        assert dec.pending == (n_frames - len(got)) * SIZE[layout]

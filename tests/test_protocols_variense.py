@@ -3,10 +3,11 @@
 import struct
 
 import pytest
-from hypothesis import HealthCheck, given
+from hypothesis import HealthCheck, assume, given
 from hypothesis import strategies as st
 
 from fuzz_helpers import feed_all, fuzz_settings
+from splice_helpers import SIZE, two_parses
 from powersteer.protocols import variense as vr
 
 FUZZ = fuzz_settings(HealthCheck.filter_too_much)
@@ -47,17 +48,22 @@ stamps = st.integers(0, 2**32 - 1)
 def test_round_trip_and_detection_any_chunking(items, layout, mode, cuts):
     kind_of = (lambda k: k) if layout == "public" else (lambda k: "")
     stream = b"".join(vr.encode_frame(f, t, k, layout) for f, t, k in items)
+    # a frame is delivered once the bytes after it start a frame and no other alignment inside it parses
+    # better, so the stream goes on with frames of its own (up to two frames of look-ahead, then one waiting)
+    pad = b"".join(vr.encode_frame([1.0, 2.0, 3.0], i, "f", layout) for i in range(3))
+    assume(not two_parses(layout, stream + pad))  # a stream that parses two ways from its start: documented
     dec = vr.VarienseDecoder("auto" if mode == "auto" else layout)
-    got = feed_all(dec, stream, cuts)
+    got = feed_all(dec, stream + pad, cuts)
     assert dec.layout == layout
-    assert got == [vr.VarienseFrame(layout, kind_of(k), t, f) for f, t, k in items]
-    assert (dec.frames_bad, dec.bytes_discarded, dec.pending) == (0, 0, 0)
+    assert got[: len(items)] == [vr.VarienseFrame(layout, kind_of(k), t, f) for f, t, k in items]
+    assert (dec.frames_bad, dec.bytes_discarded) == (0, 0)
+    assert len(got) * SIZE[layout] + dec.pending == len(stream + pad) and dec.pending >= SIZE[layout]
 
 
 @FUZZ
 @given(st.tuples(st.floats(-1e6, 1e6), st.floats(-1e6, 1e6), st.floats(-1e6, 1e6)))
 def test_float32_quantisation_is_exact(f):
-    (fr,) = vr.VarienseDecoder("public").feed(vr.encode_frame(f))
+    fr, *_ = vr.VarienseDecoder("public").feed(vr.encode_frame(f) + vr.encode_frame([0, 0, 0]))
     assert fr.force == tuple(vr.quantize_f32(v) for v in f)
     assert fr.force == struct.unpack(">3f", struct.pack(">3f", *f))
 
@@ -88,7 +94,9 @@ clean_item = st.tuples(st.tuples(clean_f32, clean_f32, clean_f32), clean_ts)
 def test_garbage_truncated_and_bad_frames(garbage, layout, items, tail, cuts):
     size = vr.PUBLIC_SIZE if layout == "public" else vr.SEED_SIZE
     min_candidate = 2 if layout == "public" else 1  # bytes needed to match the start pattern
+    header = 3 if layout == "public" else 1  # bytes that tell a frame starts: 0D 14 f|r, or 00
     parts, expected, n_bad = [], [], 0
+    prev_good = False
     for (f, t), kind, k in items:
         frame = vr.encode_frame(f, t, "f", layout)
         if kind == "good":
@@ -98,23 +106,31 @@ def test_garbage_truncated_and_bad_frames(garbage, layout, items, tail, cuts):
             k = min(k, size - 1)
             parts.append(frame[:k])
             n_bad += k >= min_candidate
+            if prev_good and k < header:
+                # a good frame is delivered only when the bytes after it start a frame; a frame cut inside its
+                # header does not, so the good frame before it is rejected as a candidate (one bad frame)
+                expected.pop()
+                n_bad += 1
         else:
             parts.append(frame[:-1] + b"\x7e")
             n_bad += 1
+        prev_good = kind == "good"
     for f, t in tail:  # two good frames at the end so that auto mode can lock
         parts.append(vr.encode_frame(f, t, "f", layout))
         expected.append(f)
     stream = garbage + b"".join(parts)
     dec = vr.VarienseDecoder(layout)
     got = feed_all(dec, stream, cuts)
-    assert [g.force for g in got] == expected
+    # the last frame waits for the next one's start
+    assert [g.force for g in got] == expected[:-1]
     assert dec.frames_bad == n_bad
     assert dec.bytes_discarded == len(stream) - size * len(expected)
+    assert dec.pending == size
     # auto mode recovers the same frames from the first two back-to-back good ones on
     auto = vr.VarienseDecoder()
     got_auto = feed_all(auto, stream, cuts)
     assert auto.layout == layout
-    assert [g.force for g in got_auto][-2:] == expected[-2:]
+    assert [g.force for g in got_auto][-1:] == expected[-2:-1]
 
 
 @FUZZ
@@ -140,8 +156,8 @@ def test_arbitrary_bytes_never_raise(data, layout, cuts):
 
 def test_reset_returns_to_detection():
     dec = vr.VarienseDecoder()
-    dec.feed(vr.encode_frame([1, 2, 3]) * 2)
-    assert dec.layout == "public" and dec.frames_ok == 2
+    dec.feed(vr.encode_frame([1, 2, 3]) * 3)
+    assert dec.layout == "public" and dec.frames_ok == 2 and dec.pending == vr.PUBLIC_SIZE
     dec.reset()
     assert dec.layout is None and dec.frames_ok == 0
     dec.feed(vr.encode_frame([1, 2, 3], layout="seed") * 2)

@@ -317,6 +317,10 @@ def quantize_rtu(wrench: Sequence[float]) -> tuple[float, ...]:
     return tuple(r / FORCE_SCALE for r in raw[:3]) + tuple(r / TORQUE_SCALE for r in raw[3:])
 
 
+def _crc_ok(buf: bytearray, i: int) -> bool:
+    return crc16_modbus(buf[i : i + 14]) == (buf[i + 14] | (buf[i + 15] << 8))
+
+
 class RtuStreamDecoder(StreamDecoder[RtuFrame]):
     """Incremental decoder of the 16-byte Modbus-RTU stream.
 
@@ -324,6 +328,12 @@ class RtuStreamDecoder(StreamDecoder[RtuFrame]):
     delivered and skipped whole; a bad CRC counts in ``frames_bad`` and the scan resumes one byte later (so a
     truncated frame followed by a good one loses only the truncated one). Bytes before a header, including
     the function-16 echo and jam bytes, count in ``bytes_discarded``.
+
+    A frame cut short and followed by a whole frame passes the CRC by chance with probability 2^-16; such a
+    splice always has the whole frame's header inside it, so a candidate with a good CRC is delivered only when
+    no good frame starts inside it (it waits for that frame's bytes when a ``20 4E`` starts inside it, which
+    a good frame's data rarely holds, and then counts in ``frames_bad``). A frame cut short and followed by
+    garbage (no whole frame inside the 16-byte window) is still accepted with probability 2^-16.
 
     Exactness: ``frames_bad`` is exact when no ``20 4E`` pair occurs inside garbage or inside the bytes of a
     truncated frame other than at its start; a random 16-byte window passes the CRC with probability 2^-16,
@@ -344,7 +354,20 @@ class RtuStreamDecoder(StreamDecoder[RtuFrame]):
             pos = i
             if n - pos < STREAM_FRAME_SIZE:
                 return pos
-            if crc16_modbus(buf[pos : pos + 14]) == (buf[pos + 14] | (buf[pos + 15] << 8)):
+            good = _crc_ok(buf, pos)
+            if good:
+                # a frame cut short and followed by a whole one can pass the CRC by chance (2^-16): a good frame
+                # whose header lies inside this one wins, so wait for its bytes when one does (a header starting
+                # at the last byte needs no check: a splice there passes only if it equals the cut frame)
+                inner = buf.find(STREAM_HEADER, pos + 2, pos + STREAM_FRAME_SIZE)
+                while inner != -1:
+                    if n - inner < STREAM_FRAME_SIZE:
+                        return pos
+                    if _crc_ok(buf, inner):
+                        good = False
+                        break
+                    inner = buf.find(STREAM_HEADER, inner + 1, pos + STREAM_FRAME_SIZE)
+            if good:
                 raw = _FRAME_BODY.unpack_from(buf, pos + 2)
                 wrench = tuple(r / FORCE_SCALE for r in raw[:3]) + tuple(r / TORQUE_SCALE for r in raw[3:])
                 out.append(RtuFrame(wrench, raw))  # type: ignore[arg-type]

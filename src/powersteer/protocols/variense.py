@@ -49,6 +49,7 @@ __all__ = [
     "VarienseDecoder",
     "encode_frame",
     "quantize_f32",
+    "CHAIN_DEPTH",
 ]
 
 PUBLIC_START = 0x0D
@@ -120,6 +121,9 @@ def encode_frame(
     raise ValueError(f"layout must be 'public' or 'seed', got {layout!r}")
 
 
+CHAIN_DEPTH = 4  # checks an alignment must pass: its frame, the next header, the next frame, the header after
+
+
 class VarienseDecoder(StreamDecoder[VarienseFrame]):
     """Incremental FSE103 decoder with layout detection.
 
@@ -129,29 +133,77 @@ class VarienseDecoder(StreamDecoder[VarienseFrame]):
     the layout. Once a layout is set, only it is parsed.
 
     Validity: public = ``0D 14``, type ``f``/``r`` and ``FF`` at offset 19; seed = ``00`` and ``FF`` at
-    offset 17. ``frames_bad`` counts candidates whose start pattern matched (public: ``0D 14``; seed:
-    ``00``) but that failed the rest; the scan then resumes one byte later.
+    offset 17. Neither layout has a checksum, so a frame cut short (bytes lost on the link) followed by the
+    next frame can look valid: the cut frame's start, then the next frame's bytes with an ``FF`` where the end
+    marker belongs. A candidate is therefore delivered only when no cut could have made it:
 
-    Exactness: with the public layout the counts are exact when garbage holds no ``0D 14`` pair; with the
-    seed layout only when garbage holds no ``00`` byte (its start pattern is a single byte, so every zero in
-    garbage is a failed candidate). Float values are delivered as received, NaN included.
+    - the bytes after it start a frame (the header ``0D 14 f|r``, or ``00``): a candidate is held until
+      they arrive, **one frame period of latency** (the next frame's first bytes; a cut frame keeps its
+      start, so the frame before a cut is still confirmed by it);
+    - no alignment that starts inside it explains the bytes better. Each alignment ``q`` is scored by how
+      many of its checks pass in a row (``chain_depth`` at most): its frame valid, the next header at
+      ``q + size``, that frame valid, the header after. The candidate loses to any alignment inside it with a
+      higher score (a frame after a cut starts inside the spliced candidate, and its stream goes on, while
+      the splice's does not). A tie goes to the candidate when it starts where the last delivered frame
+      ended (in sync: a stream that parses at two alignments at once keeps the one it follows), and
+      otherwise rejects it (after garbage or a loss, it waits until one alignment fails);
+    - a candidate in sync that lost so (valid, followed by a start byte, beaten) may itself have been the
+      good frame before a cut, and a winner inside it the window that ends where the cut frame began: both
+      readings have one cut, so every candidate starting inside it is rejected too.
+
+    Deciding takes bytes up to ``chain_depth / 2`` frames ahead only while some alignment inside a
+    candidate passes its first checks (rare: it takes an ``FF`` and a start byte where the next frame
+    has data); otherwise the next frame's header decides. Frames are delivered in order, each exactly as
+    received, and whatever the chunking; the last frame of a stream waits for the next one's start
+    (``pending``) and is never delivered if the stream stops.
+
+    Counters: ``frames_bad`` counts every rejected candidate whose start pattern matched (public: ``0D 14``;
+    seed: ``00``): a failed frame check, no frame start after it, beaten, tied out of sync, or inside a
+    contested candidate; the scan then resumes one byte later (one byte in ``bytes_discarded``). A good
+    frame followed by garbage, or by a frame cut inside its header, is rejected so and counts here too.
+
+    Exactness: with the public layout the counts are exact when garbage holds no ``0D 14`` pair and every
+    frame is followed by a whole header; with the seed layout only when garbage holds no ``00`` byte (its
+    start pattern is a single byte, so every zero in garbage is a failed candidate). Float values are
+    delivered as received, NaN included.
+
+    What no rule can catch without a checksum: a loss that joins a frame's head to another frame's tail at
+    exactly the frame length (the result is structurally a frame), and a stream that parses at two
+    alignments for more than ``chain_depth`` checks (seed layout: e.g. while a timestamp's middle bytes read
+    ``FF 00``) when a cut lands in it.
     """
 
-    def __init__(self, layout: Literal["auto", "public", "seed"] = "auto") -> None:
+    def __init__(self, layout: Literal["auto", "public", "seed"] = "auto", chain_depth: int = CHAIN_DEPTH) -> None:
         super().__init__()
         if layout not in ("auto", "public", "seed"):
             raise ValueError(f"layout must be 'auto', 'public' or 'seed', got {layout!r}")
+        if chain_depth < 2:
+            raise ValueError(f"chain_depth must be at least 2 (the frame and the next header), got {chain_depth}")
         self._fixed = layout
+        self.chain_depth = int(chain_depth)
         self.layout: str | None = None if layout == "auto" else layout
+        self._in_sync = False  # the byte at the scan position follows a delivered frame
+        self._contest_end = 0  # candidates starting before this buffer index are contested
 
     def reset(self) -> None:
         super().reset()
         self.layout = None if self._fixed == "auto" else self._fixed
+        self._in_sync = False
+        self._contest_end = 0
+
+    def feed(self, data: bytes | bytearray | memoryview) -> list[VarienseFrame]:
+        before = len(self._buf) + len(data)
+        out = super().feed(data)
+        used = before - len(self._buf)
+        self._contest_end = max(0, self._contest_end - used)
+        return out
 
     # True / False / None (need more bytes)
     def _valid(self, layout: str, i: int) -> bool | None:
         buf = self._buf
         n = len(buf)
+        if i >= n:
+            return None
         if layout == "public":
             if buf[i] != PUBLIC_START:
                 return False
@@ -159,14 +211,74 @@ class VarienseDecoder(StreamDecoder[VarienseFrame]):
                 return None
             if buf[i + 1] != PUBLIC_SIZE:
                 return False
+            if i + 2 >= n:
+                return None
+            if buf[i + 2] not in (TYPE_FORCE, TYPE_RAW):
+                return False
             if i + PUBLIC_SIZE > n:
                 return None
-            return buf[i + 2] in (TYPE_FORCE, TYPE_RAW) and buf[i + PUBLIC_SIZE - 1] == END_BYTE
+            return buf[i + PUBLIC_SIZE - 1] == END_BYTE
         if buf[i] != SEED_START:
             return False
         if i + SEED_SIZE > n:
             return None
         return buf[i + SEED_SIZE - 1] == END_BYTE
+
+    def _header(self, i: int) -> bool | None:
+        """Whether a frame of the locked layout starts at ``i`` (its header; None: need more bytes)."""
+        buf = self._buf
+        n = len(buf)
+        if i >= n:
+            return None
+        if self.layout == "seed":
+            return buf[i] == SEED_START
+        if buf[i] != PUBLIC_START:
+            return False
+        if i + 1 >= n:
+            return None
+        if buf[i + 1] != PUBLIC_SIZE:
+            return False
+        if i + 2 >= n:
+            return None
+        return buf[i + 2] in (TYPE_FORCE, TYPE_RAW)
+
+    def _check(self, q: int, j: int, size: int) -> bool | None:
+        """Check ``j`` (1-based) of the alignment at ``q``: odd = a frame valid, even = a header."""
+        m, odd = divmod(j, 2)
+        if odd:
+            return self._valid(self.layout, q + m * size)  # type: ignore[arg-type]
+        return self._header(q + m * size)
+
+    def _decide(self, p: int, size: int, in_sync: bool) -> str | None:
+        """``"deliver"``, ``"reject"``, ``"beaten"`` (rejected by a better alignment inside it) or None (wait)."""
+        buf = self._buf
+        start = PUBLIC_START if self.layout == "public" else SEED_START
+        alive = []
+        q = buf.find(start, p + 1, p + size)
+        while q != -1:
+            alive.append(q)
+            q = buf.find(start, q + 1, p + size)
+        for j in range(1, self.chain_depth + 1):
+            cp = self._check(p, j, size)
+            if cp is None:
+                return None
+            nxt = []
+            for q in alive:
+                cq = self._check(q, j, size)
+                if cq is None:
+                    return None
+                if cq:
+                    nxt.append(q)
+            if not cp:  # p's score is j - 1
+                if nxt:
+                    return "beaten" if j > 1 else "reject"
+                if j - 1 < 2 or (alive and not in_sync):  # too short, or tied out of sync
+                    return "reject"
+                return "deliver"
+            alive = nxt
+            if j >= 2 and not alive:
+                return "deliver"
+        return "deliver" if in_sync or not alive else "reject"
 
     def _decode(self, layout: str, i: int) -> VarienseFrame:
         if layout == "public":
@@ -203,24 +315,39 @@ class VarienseDecoder(StreamDecoder[VarienseFrame]):
             public = self.layout == "public"
             start = PUBLIC_START if public else SEED_START
             size = PUBLIC_SIZE if public else SEED_SIZE
-            i = buf.find(bytes([start]), pos)
+            i = buf.find(start, pos)
             if i == -1:
                 self.bytes_discarded += n - pos
+                self._in_sync = False
                 return n
+            if i != pos:
+                self._in_sync = False
             self.bytes_discarded += i - pos
             pos = i
-            ok = self._valid(self.layout, i)
-            if ok is None:
+            if public:
+                if i + 1 >= n:
+                    return pos
+                if buf[i + 1] != PUBLIC_SIZE:  # a lone 0x0D is garbage, not a candidate frame
+                    self.bytes_discarded += 1
+                    pos += 1
+                    self._in_sync = False
+                    continue
+            if i < self._contest_end:
+                verdict: str | None = "reject"
+            else:
+                verdict = self._decide(i, size, self._in_sync)
+            if verdict is None:
                 return pos
-            if ok:
+            if verdict == "deliver":
                 out.append(self._decode(self.layout, i))
                 self.frames_ok += 1
                 pos += size
+                self._in_sync = True
                 continue
-            if public and buf[i + 1] != PUBLIC_SIZE:
-                pass  # a lone 0x0D is garbage, not a candidate frame
-            else:
-                self.frames_bad += 1
+            if verdict == "beaten" and self._in_sync and i + size < n and buf[i + size] == start:
+                self._contest_end = i + size
+            self.frames_bad += 1
             self.bytes_discarded += 1
             pos += 1
+            self._in_sync = False
         return pos
