@@ -104,7 +104,9 @@ def test_poll_counts_overwritten_rows_and_stamps_arrival(pty):
         wait_until(lambda: rd.connected)
         time.sleep(0.05)
         t0 = time.monotonic()
-        pty.write(b"".join(frame(i) for i in range(1, 21)))
+        # the decoder delivers a frame once the next one starts (a cut could have spliced it otherwise): the 21st
+        # frame releases the 20th
+        pty.write(b"".join(frame(i) for i in range(1, 22)))
         wait_until(lambda: rd.stats.samples == 20)
         t1 = time.monotonic()
         got = rd.poll()
@@ -113,7 +115,7 @@ def test_poll_counts_overwritten_rows_and_stamps_arrival(pty):
         assert [s.force_sensor[0] for s in got] == [float(i) for i in range(13, 21)]
         assert all(t0 <= s.t <= t1 for s in got)
         assert rd.poll() == []
-        pty.write(frame(21))
+        pty.write(frame(22))
         wait_until(lambda: rd.stats.samples == 21)
         (s,) = rd.poll()
         assert s.seq == 21 and s.force_sensor.tolist() == [21.0, -21.0, 0.5]
@@ -129,7 +131,7 @@ def test_commands_go_through_the_reader_thread_and_skip_transients(pty):
         wait_until(lambda: rd.connected)
         rd.zero()
         assert pty.read(0.5) == b"z"
-        pty.write(b"".join(frame(i) for i in range(1, 6)))
+        pty.write(b"".join(frame(i) for i in range(1, 7)))  # the 6th releases the 5th
         wait_until(lambda: rd.stats.frames_ok == 5)
         assert rd.stats.frames_skipped == 2 and [s.force_sensor[0] for s in rd.poll()] == [3.0, 4.0, 5.0]
     finally:
@@ -161,7 +163,7 @@ def test_a_frame_with_nan_is_delivered():
     try:
         wait_until(lambda: rd.connected)
         time.sleep(0.05)
-        p.write(vp.encode_frame((float("nan"), 1.0, 2.0), 7, allow_nan=True))
+        p.write(vp.encode_frame((float("nan"), 1.0, 2.0), 7, allow_nan=True) + vp.encode_frame((0.0, 1.0, 2.0), 8))
         s = rd.wait_for_sample(1.0)
         assert np.isnan(s.force_sensor[0]) and s.force_sensor[1:].tolist() == [1.0, 2.0]
         assert rd.stats.nan_frames == 1 and "NaN" in rd.last_error

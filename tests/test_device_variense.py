@@ -96,11 +96,13 @@ def test_garbage_and_truncation_public(link):
     s0 = rd.stats
     rd.poll()
     emu.inject_garbage(29)
-    # the garbage may arrive over several reads: wait for all of it, then check nothing more is discarded
-    wait_until(lambda: rd.stats.bytes_discarded - s0.bytes_discarded >= 29)
+    # the garbage may arrive over several reads: wait for all of it, then check nothing more is discarded.
+    # A frame is delivered only when the bytes after it start a frame (a cut could have spliced it otherwise),
+    # so the frame the garbage follows is rejected too: one bad frame, its 20 bytes discarded with the garbage
+    wait_until(lambda: rd.stats.bytes_discarded - s0.bytes_discarded >= 29 + vp.PUBLIC_SIZE)
     time.sleep(0.05)
     s1 = rd.stats
-    assert (s1.bytes_discarded - s0.bytes_discarded, s1.frames_bad - s0.frames_bad) == (29, 0)
+    assert (s1.bytes_discarded - s0.bytes_discarded, s1.frames_bad - s0.frames_bad) == (29 + vp.PUBLIC_SIZE, 1)
     emu.inject_truncated()
     wait_until(lambda: rd.stats.frames_bad > s1.frames_bad)
     time.sleep(0.05)
