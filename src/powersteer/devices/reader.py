@@ -8,8 +8,14 @@ consumers read the table (:meth:`SensorReader.latest`, :meth:`SensorReader.poll`
 
 What the thread survives (it only ends when :meth:`SensorReader.stop` is called):
 
-* bad bytes: garbage, truncated frames and bad CRCs lose only the bad frames, which the decoder counts
-  (``stats.frames_bad``, ``stats.bytes_discarded``);
+* bad bytes: garbage, truncated frames and bad CRCs lose the bad frames and at most one good frame next to
+  each (the decoder counts them: ``stats.frames_bad``, ``stats.bytes_discarded``), and a frame cut short is
+  never spliced with the next into a false reading: the Variense decoder (no checksum) delivers a frame only
+  once the next frame starts and no alignment inside it parses better, which holds each sample one frame
+  period (its stamp is the arrival of the next frame's first bytes); the Robotiq RTU decoder rejects a
+  CRC-good candidate that a good frame starts inside (a cut followed by garbage still passes the CRC-16 with
+  probability 2^-16); a load-cell line cut inside its digits and joined to a next line of at most two digits
+  (under 100 counts) reads as one plausible number, which no decoder can tell from a genuine line;
 * NaN components are passed through as NaN (the controller's input check catches them) and counted
   (``stats.nan_frames``), never dropped;
 * a link that cannot be opened, closes, errors or goes silent for ``devices.reader_silence_timeout_s``: the

@@ -249,6 +249,39 @@ class VarienseDecoder(StreamDecoder[VarienseFrame]):
             return self._valid(self.layout, q + m * size)  # type: ignore[arg-type]
         return self._header(q + m * size)
 
+    def _quick(self, p: int, size: int, public: bool) -> str | None:
+        """The common case, with the same verdict as :meth:`_decide`: ``"deliver"`` when the candidate is valid,
+        the next header follows and no alignment inside it even has a valid frame; ``"reject"`` when the
+        candidate is not valid; ``"wait"`` when the next header has not begun to arrive (every verdict needs
+        it); None otherwise."""
+        buf = self._buf
+        n = len(buf)
+        end = p + size
+        if end > n:
+            return None
+        if public:
+            if buf[p + 2] not in (TYPE_FORCE, TYPE_RAW) or buf[end - 1] != END_BYTE:
+                return "reject"
+            if end >= n:
+                return "wait"  # every verdict needs the next header
+            if end + 3 > n or buf[end] != PUBLIC_START or buf[end + 1] != PUBLIC_SIZE or \
+                    buf[end + 2] not in (TYPE_FORCE, TYPE_RAW):
+                return None
+            return "deliver" if buf.find(b"\x0d\x14", p + 1, end) == -1 else None
+        if buf[end - 1] != END_BYTE:
+            return "reject"
+        if end >= n:
+            return "wait"  # every verdict needs the next header
+        if buf[end] != SEED_START:
+            return None
+        q = buf.find(0, p + 1, end)
+        while q != -1:  # an inner 00 (a timestamp's high bytes, often) is a frame only with FF 17 bytes on
+            last = q + size - 1
+            if last >= n or buf[last] == END_BYTE:
+                return None
+            q = buf.find(0, q + 1, end)
+        return "deliver"
+
     def _decide(self, p: int, size: int, in_sync: bool) -> str | None:
         """``"deliver"``, ``"reject"``, ``"beaten"`` (rejected by a better alignment inside it) or None (wait)."""
         buf = self._buf
@@ -335,7 +368,11 @@ class VarienseDecoder(StreamDecoder[VarienseFrame]):
             if i < self._contest_end:
                 verdict: str | None = "reject"
             else:
-                verdict = self._decide(i, size, self._in_sync)
+                verdict = self._quick(i, size, public)
+                if verdict == "wait":
+                    return pos
+                if verdict is None:
+                    verdict = self._decide(i, size, self._in_sync)
             if verdict is None:
                 return pos
             if verdict == "deliver":
