@@ -54,6 +54,13 @@ class LoadcellDecoder(LineStreamDecoder[LoadcellFrame]):
     port was opened) cannot be told from data. ``skip_first_line=True`` drops the first line unconditionally
     (counted in ``bytes_discarded``, not ``frames_bad``) for that reason.
 
+    A line cut short (bytes lost on the link) joins the next line. If the cut kept a ``\\r`` the joined line is
+    bad; if it kept only digits, they run on into the next line's and make one number, which is in range only
+    when the next line has at most two digits (a head of at least one digit without a leading zero and a next
+    line of n digits give at least 10^n, and n = 3 gives at least 1100 > 1023): a false count can therefore
+    appear only where the next reading is under 100 counts (above 20 N at the default calibration of 512 counts
+    at rest and 0.0488 N per count). Its bytes are exactly a genuine line's, so no decoder can reject it.
+
     ``allow_nan=True`` delivers a ``nan`` line (any case: what Arduino's ``Serial.println`` prints for a float
     NaN) as a frame with ``count = nan`` instead of a bad frame, so a reader can pass it on.
     """

@@ -151,11 +151,13 @@ class VarienseDecoder(StreamDecoder[VarienseFrame]):
       good frame before a cut, and a winner inside it the window that ends where the cut frame began: both
       readings have one cut, so every candidate starting inside it is rejected too.
 
-    Deciding takes bytes up to ``chain_depth / 2`` frames ahead only while some alignment inside a
-    candidate passes its first checks (rare: it takes an ``FF`` and a start byte where the next frame
-    has data); otherwise the next frame's header decides. Frames are delivered in order, each exactly as
-    received, and whatever the chunking; the last frame of a stream waits for the next one's start
-    (``pending``) and is never delivered if the stream stops.
+    The next frame's header decides ordinary frames: each is delivered when the next one's first bytes
+    arrive (measured: 199 600 of 199 600 ordinary frames per layout, one frame late). Only while an alignment
+    inside a candidate passes its first checks (it takes an ``FF`` and a start byte where the next frame has
+    data) does the decision wait for more, up to the third frame's header after it with the default
+    ``chain_depth``. Frames are delivered in order, each exactly as received, and whatever the chunking; the
+    last frame of a stream waits for the next one's start (``pending``) and is never delivered if the stream
+    stops.
 
     Counters: ``frames_bad`` counts every rejected candidate whose start pattern matched (public: ``0D 14``;
     seed: ``00``): a failed frame check, no frame start after it, beaten, tied out of sync, or inside a
