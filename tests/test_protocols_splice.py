@@ -11,7 +11,8 @@ true), and no more than one whole frame besides the cut one may be lost.
   cuts the stream into arbitrary chunks (``POWERSTEER_FUZZ_EXAMPLES``). Ordinary data: a sensor at rest, a
   millisecond timestamp from anywhere in its range, forces of a few newtons with 0.05 N of noise; streams that
   parse at two alignments before any cut are set aside (``two_parses``: no decoder without a checksum can
-  tell those apart) and shown separately.
+  tell those apart; seed layout, while a timestamp's middle bytes read FF 00: 5 in 10^5 draws of ordinary
+  data; a cut there can still deliver false frames, see ``VarienseDecoder``) and shown separately.
 - Load cell (ASCII lines, no checksum): which joins can yield a plausible false count, exactly.
 - Robotiq Modbus-RTU stream (CRC-16) and ASCII stream (brackets).
 """
@@ -276,6 +277,7 @@ def test_rtu_cut_then_garbage_false_accepts_within_the_crc_bound():
                 fr = frames[:3] + [bytes(f)] + frames[4:]
                 false += _rtu_outcome(fr, 2, k)[0]
                 n += 1
+    print(f"\nRTU cut then garbage: {n} windows, {false} false accepts (bound {n / 65536:.2f} expected)")
     assert n > (50000 if DRAWS else 5000)
     assert false <= 5 * n / 65536 + 3
 

@@ -170,9 +170,12 @@ class VarienseDecoder(StreamDecoder[VarienseFrame]):
     delivered as received, NaN included.
 
     What no rule can catch without a checksum: a loss that joins a frame's head to another frame's tail at
-    exactly the frame length (the result is structurally a frame), and a stream that parses at two
-    alignments for more than ``chain_depth`` checks (seed layout: e.g. while a timestamp's middle bytes read
-    ``FF 00``) when a cut lands in it.
+    exactly the frame length (the result is structurally a frame), and a cut in a stretch of stream that
+    parses at two alignments at once. In the seed layout that happens while a millisecond timestamp's middle
+    bytes read ``FF 00`` (the frames then also parse 3 bytes later): 256 ms in every 2^24 ms (4.7 h); cuts in
+    such a stretch still gave false frames in 18 % of the cuts tried (they are 1 in 20 000 of cuts on
+    ordinary data with the timestamp anywhere in its range). Outside such stretches, cuts on ordinary data gave
+    no false frame (10^5 per layout, and 3.5 x 10^5 cuts followed by a frame with any byte at any position).
     """
 
     def __init__(self, layout: Literal["auto", "public", "seed"] = "auto", chain_depth: int = CHAIN_DEPTH) -> None:
