@@ -28,11 +28,19 @@ from hypothesis import HealthCheck, assume, given
 from hypothesis import strategies as st
 
 from fuzz_helpers import feed_all, fuzz_settings
-from splice_helpers import HEADER, SIZE, delivered_values, ordinary_frames, splice_outcome, two_parses, valid, \
-    wire_values
 from powersteer.protocols import loadcell as lc
 from powersteer.protocols import robotiq as rq
 from powersteer.protocols import variense as vr
+from splice_helpers import (
+    HEADER,
+    SIZE,
+    delivered_values,
+    ordinary_frames,
+    splice_outcome,
+    two_parses,
+    valid,
+    wire_values,
+)
 
 FUZZ = fuzz_settings(HealthCheck.filter_too_much)
 DRAWS = int(os.environ.get("POWERSTEER_SPLICE_DRAWS", "0"))  # long mode: every byte value over this many draws

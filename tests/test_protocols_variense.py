@@ -7,8 +7,8 @@ from hypothesis import HealthCheck, assume, given
 from hypothesis import strategies as st
 
 from fuzz_helpers import feed_all, fuzz_settings
-from splice_helpers import SIZE, two_parses
 from powersteer.protocols import variense as vr
+from splice_helpers import SIZE, two_parses
 
 FUZZ = fuzz_settings(HealthCheck.filter_too_much)
 
