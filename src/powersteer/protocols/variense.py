@@ -172,10 +172,13 @@ class VarienseDecoder(StreamDecoder[VarienseFrame]):
     What no rule can catch without a checksum: a loss that joins a frame's head to another frame's tail at
     exactly the frame length (the result is structurally a frame), and a cut in a stretch of stream that
     parses at two alignments at once. In the seed layout that happens while a millisecond timestamp's middle
-    bytes read ``FF 00`` (the frames then also parse 3 bytes later): 256 ms in every 2^24 ms (4.7 h); cuts in
-    such a stretch still gave false frames in 18 % of the cuts tried (they are 1 in 20 000 of cuts on
-    ordinary data with the timestamp anywhere in its range). Outside such stretches, cuts on ordinary data gave
-    no false frame (10^5 per layout, and 3.5 x 10^5 cuts followed by a frame with any byte at any position).
+    bytes read ``FF 00`` (the frames then also parse 3 bytes later): 256 ms in every 2^24 ms (4.7 h). A cut
+    there that keeps 15 bytes puts the splice on the other alignment, which then goes on like a stream of
+    its own: 1 in 17 of the cuts tried in such a stretch gave false frames (3 on average; the other cuts lose
+    the frames up to the stretch's end instead); on ordinary data with the timestamp anywhere in its range, 5
+    in 10^5 cuts fell in such a stretch, with 10 false frames. Outside such stretches, cuts on ordinary data
+    gave no false frame (10^5 per layout, and 3.5 x 10^5 cuts followed by a frame with any byte value at any
+    position).
     """
 
     def __init__(self, layout: Literal["auto", "public", "seed"] = "auto", chain_depth: int = CHAIN_DEPTH) -> None:
