@@ -119,15 +119,15 @@ def loops(repeat: int) -> dict:
         read_s.append(time.perf_counter() - t0)
         return out
 
-    import powersteer.sim as sim
+    import powersteer.session.summary as summ
 
-    sim.read_log = timed_read
+    summ.read_log = timed_read
     try:
         for _ in range(repeat):
             bare.append(_run_sim(False))
             rec.append(_run_sim(True))
     finally:
-        sim.read_log = real_read
+        summ.read_log = real_read
     best_rec = max(rec, key=lambda r: r["rtf"])
     return {
         "loop_realtime_factor": max(r["rtf"] for r in bare),
@@ -186,7 +186,7 @@ def split() -> dict:
     from powersteer.core.controller import Controller
     from powersteer.loop import ControlLoop
     from powersteer.record import Recorder
-    from powersteer.sim import _truth_fn
+    from powersteer.session.twin import truth_fn as _truth_fn
 
     cfg = _config()
     period = cfg.control.period_s

@@ -139,9 +139,9 @@ def _run(args: argparse.Namespace, cfg: Any) -> int:
         print(f"powersteer sim: {exc}", file=sys.stderr)
         return 1
     if args.json:
-        from powersteer.sim import _json_default
+        from powersteer.session import json_default
 
-        print(json.dumps(summary, default=_json_default))
+        print(json.dumps(summary, default=json_default))
     else:
         print_summary(summary)
     return 0
