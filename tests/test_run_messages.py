@@ -24,8 +24,11 @@ from powersteer.config import Config, load_config
 from powersteer.core.controller import Controller
 from powersteer.core.types import ProbeSample, Reason, RobotState, WrenchSample
 from powersteer.devices.reader import SerialReader
-from powersteer.hardware import EXIT_STARTUP, EXIT_USAGE, RunSession, _reader_stats, _sentence
+from powersteer.hardware import EXIT_STARTUP, EXIT_USAGE, RunSession
 from powersteer.loop import ControlLoop
+from powersteer.session.messages import FaultAnnouncer, Names
+from powersteer.session.messages import sentence as _sentence
+from powersteer.session.summary import reader_stats as _reader_stats
 
 
 def _session(cfg: Config | None = None, **kw) -> RunSession:
@@ -36,15 +39,23 @@ def _session(cfg: Config | None = None, **kw) -> RunSession:
     return RunSession(cfg or Config(), "127.0.0.1", **kw)
 
 
+def _announcer(cfg: Config, probe_error: str | None, **kw) -> FaultAnnouncer:
+    """The session's fault messages, as ``powersteer run`` names its devices; :attr:`messages` collects them."""
+    messages: list[str] = []
+    a = FaultAnnouncer(cfg, Names("127.0.0.1", "robotiq-tcp:127.0.0.1:63351", "variense:/dev/powersteer-test-probe"),
+                       messages.append, errors=lambda: (None, probe_error), **kw)
+    a.messages = messages
+    return a
+
+
 # ---------------------------------------------------------------------------------------- probe lost in contact
 def test_probe_lost_in_contact_is_one_fault_message_with_what_happened_and_what_to_do():
     cfg = Config()
-    s = _session(cfg, operator_input=True)
     why = "variense: lost the link to /dev/powersteer-test-probe (device disconnected); reconnecting."
-    s.probe = SimpleNamespace(last_error=why)
-    s.loop = SimpleNamespace(wrist=object(), probe=ProbeSample(t=10.0, seq=7, force_sensor=np.array([0.0, 0.0, -4.0])))
+    s = _announcer(cfg, why, operator_input=True)
+    probe = ProbeSample(t=10.0, seq=7, force_sensor=np.array([0.0, 0.0, -4.0]))
     # the controller reports both: the probe is stale, and it was in contact
-    s._announce_faults(frozenset({Reason.PROBE_STALE, Reason.PROBE_LOST_IN_CONTACT}), 10.060)
+    s.announce(frozenset({Reason.PROBE_STALE, Reason.PROBE_LOST_IN_CONTACT}), 10.060, object(), probe)
     assert len(s.messages) == 1, s.messages
     m = s.messages[0]
     assert m.startswith("FAULT probe sensor variense:/dev/powersteer-test-probe: no sample for 60 ms "
@@ -52,25 +63,22 @@ def test_probe_lost_in_contact_is_one_fault_message_with_what_happened_and_what_
     assert "fixture.engage_force_n = 1 N" in m and "the robot stopped (safety.probe_lost_in_contact_stops)" in m
     assert f"Last problem: {why} " in m and "re-arm (press Enter)" in m and "cable" in m
     assert "warning" not in m and "contact compensation and the contact fixture are off until" not in m
-    assert s._active == {Reason.PROBE_STALE, Reason.PROBE_LOST_IN_CONTACT}
+    assert s.active == {Reason.PROBE_STALE, Reason.PROBE_LOST_IN_CONTACT}
     # the same faults in the next cycle: nothing new is said
-    s._announce_faults(frozenset({Reason.PROBE_STALE, Reason.PROBE_LOST_IN_CONTACT}), 10.062)
+    s.announce(frozenset({Reason.PROBE_STALE, Reason.PROBE_LOST_IN_CONTACT}), 10.062, object(), probe)
     assert len(s.messages) == 1
     # a frozen stream (samples still arrive, 10 ms old) is named as such, not as a missing sample
-    s2 = _session(cfg)
-    s2.probe = SimpleNamespace(last_error=None)
-    s2.loop = SimpleNamespace(wrist=object(), probe=ProbeSample(t=5.0, seq=3, force_sensor=np.zeros(3)))
-    s2._announce_faults(frozenset({Reason.PROBE_STALE, Reason.PROBE_LOST_IN_CONTACT}), 5.010)
+    s2 = _announcer(cfg, None)
+    s2.announce(frozenset({Reason.PROBE_STALE, Reason.PROBE_LOST_IN_CONTACT}), 5.010, object(),
+                ProbeSample(t=5.0, seq=3, force_sensor=np.zeros(3)))
     assert len(s2.messages) == 1
     assert "its readings froze (3 identical readings while the robot moved, safety.frozen_samples)" in s2.messages[0]
     assert "Last problem" not in s2.messages[0] and "(press Enter)" not in s2.messages[0]
 
 
 def test_a_stale_probe_out_of_contact_is_still_the_warning():
-    s = _session()
-    s.probe = SimpleNamespace(last_error=None)
-    s.loop = SimpleNamespace(wrist=object(), probe=ProbeSample(t=1.0, seq=1, force_sensor=np.zeros(3)))
-    s._announce_faults(frozenset({Reason.PROBE_STALE}), 1.1)
+    s = _announcer(Config(), None)
+    s.announce(frozenset({Reason.PROBE_STALE}), 1.1, object(), ProbeSample(t=1.0, seq=1, force_sensor=np.zeros(3)))
     assert s.messages == ["warning probe sensor variense:/dev/powersteer-test-probe: stale (safety.probe_stale_s = "
                           "46 ms): contact compensation and the contact fixture are off until it is back"]
 

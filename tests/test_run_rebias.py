@@ -22,13 +22,9 @@ import pytest
 from powersteer.config import Config
 from powersteer.core.types import Reason
 from powersteer.faults import Fault, FaultWorld
-from powersteer.hardware import (
-    gravity_identified,
-    parse_operator_line,
-    rebias_refusal,
-    tilt_from_home,
-)
 from powersteer.record import read_log
+from powersteer.session.rebias import gravity_identified, rebias_refusal, tilt_from_home
+from powersteer.session.wallclock import parse_operator_line
 from test_run_helpers import bench, cmd_speed, make_config, session, wait_for
 
 #: a bound of this many standard deviations (two-sided, per axis: 6e-5 of false alarms under Gaussian noise)
@@ -294,14 +290,15 @@ def test_operator_lines():
 def test_typed_lines_reach_the_session_and_a_rebias_without_a_running_loop_answers_at_once():
     import io
 
-    from powersteer.hardware import OPERATOR_KEYS, RunSession
+    from powersteer.hardware import RunSession
+    from powersteer.session.wallclock import OPERATOR_KEYS
 
     s = RunSession(Config(), "127.0.0.1", stream=io.StringIO(), operator_input=True)
     s._operator_line("\n")
     s._operator_line("r\n")
     s._operator_line("help me\n")
-    assert s._rearm_req.is_set() and s._rebias_req.is_set()
-    assert list(s._notes) == [f"unknown input 'help me'. Keys: {OPERATOR_KEYS}"]
+    assert s.requests.rearm.is_set() and s.requests.rebias.is_set()
+    assert list(s.requests.notes) == [f"unknown input 'help me'. Keys: {OPERATOR_KEYS}"]
     assert "Enter = re-arm" in OPERATOR_KEYS and "r + Enter = rebias" in OPERATOR_KEYS
     t0 = time.monotonic()
     assert s.rebias(timeout_s=5.0) is False

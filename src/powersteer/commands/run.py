@@ -48,7 +48,7 @@ def _confirm_on_tty() -> Any:
 
 def run(args: argparse.Namespace) -> int:
     from powersteer.hardware import EXIT_USAGE, RunSession
-    from powersteer.sim import _json_default
+    from powersteer.session import json_default
 
     cfg = load_config(args.config, args.overrides)
     try:
@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     summary = session.summary
     if summary is not None:
         if args.json:
-            print(json.dumps(summary, default=_json_default))
+            print(json.dumps(summary, default=json_default))
         else:
             _print_summary(summary)
     return code

@@ -60,7 +60,7 @@ from powersteer.devices.errors import DeviceError
 from powersteer.protocols import dashboard as db
 from powersteer.protocols import rtde
 
-__all__ = ["URRobot", "RobotConnectionLost", "RtdeLinks", "probe_controller", "ROBOT_MODE_RUNNING",
+__all__ = ["URRobot", "RobotConnectionLost", "RtdeLinks", "probe_controller", "dashboard_modes", "ROBOT_MODE_RUNNING",
            "SAFETY_MODE_NORMAL", "RUNTIME_PLAYING"]
 
 ROBOT_MODE_RUNNING = 7  # protocols.md §1.4
@@ -199,6 +199,22 @@ def _rtde_exchange(s: socket.socket, dec: rtde.PacketDecoder, request: bytes | N
         for pkt in dec.feed(_recv_some(s, host, port, timeout, what)):
             if pkt.type == want:
                 return pkt
+
+
+def dashboard_modes(host: str, cfg: Config) -> tuple[str, str] | None:
+    """(robot mode, safety mode) from the UR dashboard server, or None when it cannot be asked."""
+    timeout = cfg.devices.ur_connect_timeout_s
+    try:
+        with socket.create_connection((host, cfg.devices.ur_dashboard_port), timeout=timeout) as sock:
+            f = sock.makefile("rb")
+            f.readline()  # banner
+            sock.sendall(db.encode_line("robotmode"))
+            robot = db.parse_robotmode(f.readline().decode("utf-8", "replace").strip())
+            sock.sendall(db.encode_line("safetymode"))
+            safety = db.parse_safetymode(f.readline().decode("utf-8", "replace").strip())
+            return robot, safety
+    except (OSError, ValueError):
+        return None
 
 
 def probe_controller(host: str, cfg: Config, timeout_s: float) -> tuple[int, int, int, int]:
