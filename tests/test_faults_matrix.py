@@ -9,11 +9,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest  # noqa: E402
 
+from powersteer.analysis.fault_emulated import run_emulated_cases  # noqa: E402
 from powersteer.analysis.fault_matrix import (  # noqa: E402
     QUICK_TWIN_CASES,
     acceptance,
     render_markdown,
-    run_emulated_cases,
     run_twin_case,
 )
 from powersteer.config import load_config  # noqa: E402
@@ -87,7 +87,9 @@ def test_acceptance_flags_violations(twin_rows):
 
 def test_emulated_wire_faults(tmp_path):
     pytest.importorskip("rtde_control")
-    rows = run_emulated_cases(CFG, tmp_path, quick=True)
+    from powersteer.hardware import RunSession
+
+    rows = run_emulated_cases(CFG, tmp_path, RunSession, quick=True)
     by = {(r["target"], r["fault"]): r for r in rows}
     # the session must get through the sensor faults; the protective stop ends it (exit 3) if it is reached
     # (on a loaded 2-core machine the emulated controller occasionally stops its program first)

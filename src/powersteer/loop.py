@@ -30,11 +30,10 @@ from typing import Any, Protocol
 from powersteer.config import Config
 from powersteer.core.controller import Controller
 from powersteer.core.types import FAULT_REASONS, Command, ProbeSample, Reason, RobotState, WrenchSample
+from powersteer.record import TOPIC_WRIST_COMPENSATED
 
 __all__ = ["World", "ControlLoop", "LoopStats", "TOPIC_WRIST_COMPENSATED"]
 
-#: the gravity-compensated, unfiltered hand wrench at each new wrist sample (base frame, sensor origin)
-TOPIC_WRIST_COMPENSATED = "/wrist/compensated"
 
 _FAULT_STOP = Reason.FAULT_STOP
 #: reasons whose onsets are counted and logged as events: the faults, and a stale probe

@@ -7,11 +7,11 @@ Two worlds:
   :class:`~powersteer.faults.FaultWorld` around the in-process twin: the seed's start-up (rebias, arm), the
   scenario, the fault at ``faults.matrix_onset_<scenario>_s`` for the rest of the run
   (``faults.matrix_observe_s``), recorded to MCAP;
-* **emulated** (:func:`run_emulated_cases`): the wire-level faults — garbage bursts, truncated frames, TCP and
-  serial disconnects, NaN on the wire, an RTDE stall, a protective stop — injected with the emulators' own hooks
-  into one ``powersteer run`` session (:class:`~powersteer.hardware.RunSession`) against
-  :class:`~powersteer.emulators.system_process.EmulatedSystemProcess`, one after the other, each followed by a
-  re-arm.
+* **emulated** (:func:`powersteer.analysis.fault_emulated.run_emulated_cases`): the wire-level faults — garbage
+  bursts, truncated frames, TCP and serial disconnects, NaN on the wire, an RTDE stall, a protective stop —
+  injected with the emulators' own hooks into one ``powersteer run`` session (its hardware driver passed in:
+  :class:`~powersteer.hardware.RunSession`) against :class:`~powersteer.emulators.system_process.
+  EmulatedSystemProcess`, one after the other, each followed by a re-arm.
 
 Each case's figures come from its MCAP log, read back after the run (:func:`figures`):
 
@@ -36,7 +36,6 @@ Each case's figures come from its MCAP log, read back after the run (:func:`figu
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -46,8 +45,9 @@ import numpy as np
 from powersteer.config import Config
 from powersteer.core.types import FAULT_REASONS, Reason
 from powersteer.faults import FAULT_KINDS, Fault, FaultWorld
+from powersteer.record import TOPIC_COMMAND, TOPIC_PROBE_RAW, TOPIC_ROBOT_STATE, TOPIC_TRUTH, TOPIC_WRIST_RAW
 
-__all__ = ["twin_cases", "run_twin_case", "run_emulated_cases", "figures", "acceptance", "run_matrix",
+__all__ = ["twin_cases", "run_twin_case", "figures", "acceptance", "run_matrix",
            "render_markdown", "run_normal_operation", "fuzz_summary", "QUICK_TWIN_CASES", "SCENARIOS",
            "NORMAL_SCENARIOS"]
 
@@ -72,6 +72,10 @@ _DROPOUT_KINDS = ("dropout", "stale", "delay")
 _AT_ONCE_KINDS = ("nan", "inf", "saturation")
 
 
+#: the loaded shared test machine's scheduling gaps (10-25 ms) need wider stale thresholds than a real-time host
+EMULATED_OVERRIDES = ("safety.wrist_stale_s=0.1", "safety.probe_stale_s=0.2", "run.rate_tolerance=0.4")
+
+
 def twin_cases(quick: bool = False) -> list[tuple[str, str, str]]:
     """(scenario, target, kind) of every twin case (or of the quick subset)."""
     if quick:
@@ -84,10 +88,30 @@ def _matrix_config(cfg: Config) -> Config:
 
 
 # ------------------------------------------------------------------------------------------------ twin
+def _twin_start(cfg: Config, twin: Any, recorder: Any, wrap_world: Any, what: str,
+                observe: Callable[[Any], None] | None = None) -> tuple[Any, Callable]:
+    """The run session on ``twin`` (the controller built from ``cfg``), rebiased at home and armed; its cycle
+    (``observe(command)`` after each, start-up included) and the session."""
+    from powersteer.session import build_controller
+    from powersteer.session.twin import twin_session
+
+    _, ctl = build_controller(cfg)
+    s, raw = twin_session(cfg, ctl, twin, recorder, wrap_world=wrap_world, record_truth=recorder is not None)
+
+    def tick() -> Any:
+        cmd = raw()
+        if observe is not None:
+            observe(cmd)
+        return cmd
+
+    rb = s.rebias_at_start(tick)
+    if rb is None or not rb.applied or not s.arm():
+        raise RuntimeError(f"{what}: the start-up failed ({rb.message if rb is not None else 'rebias timed out'})")
+    return s, tick
+
+
 def run_twin_case(cfg: Config, scenario: str, target: str, kind: str | None, out_dir: str | Path) -> dict[str, Any]:
     """One twin case (``kind`` None: the same run without a fault, the baseline); returns its figures."""
-    from powersteer.core.controller import Controller
-    from powersteer.loop import ControlLoop
     from powersteer.record import Recorder, read_log
     from powersteer.twin import Twin
 
@@ -101,45 +125,31 @@ def run_twin_case(cfg: Config, scenario: str, target: str, kind: str | None, out
     twin = Twin(cfg, scenario=scenario, seed=fc.matrix_seed)
     try:
         twin.hold_scenario()
-        ctl = Controller(cfg)
         rec = Recorder(path, metadata={"scenario": scenario, "world": "twin", "fault": f"{target} {kind}"},
                        config=cfg.record)
-        world = FaultWorld(twin, cfg, clock=lambda: twin.time)
-        loop = ControlLoop(cfg, ctl, world, rec, truth=twin.truth_record)
-        world.on_event = loop.event
-        period = cfg.control.period_s
-        delivered = {"wrist": 0, "probe": 0}
+        box: dict[str, FaultWorld] = {}
 
-        def tick() -> None:
-            twin.advance(period)
-            loop.step(twin.time)
+        def wrap(w: Any) -> FaultWorld:
+            box["w"] = FaultWorld(w, cfg, clock=lambda: twin.time)
+            return box["w"]
 
         try:
-            ctl.start_rebias()
-            t_bias_end = twin.time + 4.0 * cfg.bias.samples / min(cfg.sensors.wrist_rate_hz,
-                                                                  cfg.sensors.probe_rate_hz) + 1.0
-            while ctl.rebiasing and twin.time < t_bias_end:
-                tick()
-            if ctl.rebiasing or not ctl.last_rebias.applied or not ctl.arm():
-                raise RuntimeError(f"fault matrix {scenario}/{target}/{kind}: the start-up failed "
-                                   f"({ctl.last_rebias.message if ctl.last_rebias else 'rebias timed out'})")
-            loop.event(twin.time, "armed")
+            s, tick = _twin_start(cfg, twin, rec, wrap, f"fault matrix {scenario}/{target}/{kind}")
+            world, loop = box["w"], s.loop
+            world.on_event = loop.event
             twin.start_scenario()
-            t0 = twin.time
             onset = getattr(fc, f"matrix_onset_{scenario}_s")
-            t_onset = t0 + onset
+            t_onset = twin.time + onset
             if kind is not None:
                 world.inject(Fault(kind, target, start_s=t_onset))
-            n = int(round((onset + fc.matrix_observe_s) / period))
-            for _ in range(n):
+            for _ in range(int(round((onset + fc.matrix_observe_s) / cfg.control.period_s))):
                 tick()
         finally:
             rec.close()
         delivered = {"wrist": loop.stats.wrist_samples, "probe": loop.stats.probe_samples}
         on = [t for t, _c, text in world.history if text.startswith("fault on")]
-        t_fault = on[0] if on else t_onset
-        log = read_log(path)
-        row = figures(log, cfg, t_fault, target, kind, cycles=loop.stats.cycles, delivered=delivered)
+        row = figures(read_log(path), cfg, on[0] if on else t_onset, target, kind, cycles=loop.stats.cycles,
+                      delivered=delivered)
     finally:
         twin.close()
     row.update({"world": "twin", "scenario": scenario, "target": target, "fault": kind or "none",
@@ -157,7 +167,7 @@ def figures(log: Any, cfg: Config, t_onset: float, target: str, kind: str | None
             delivered: dict[str, int] | None = None, t_end: float | None = None) -> dict[str, Any]:
     """The figures of one case from its log (see the module docstring); ``t_end`` closes the window."""
     period = cfg.control.period_s
-    c = log["/control/command"]
+    c = log[TOPIC_COMMAND]
     tc = np.asarray(c.t, dtype=float)
     tw = np.asarray(c["twist"], dtype=float)
     reasons = list(c["reasons"])
@@ -196,7 +206,7 @@ def figures(log: Any, cfg: Config, t_onset: float, target: str, kind: str | None
         row["sample_to_detect_ms"] = None
         row["sample_to_detect_cycles"] = None
         row["missed_to_detect_ms"] = None
-        topic = {"wrist": "/wrist/raw", "probe": "/probe/raw"}.get(target)
+        topic = {"wrist": TOPIC_WRIST_RAW, "probe": TOPIC_PROBE_RAW}.get(target)
         if topic is not None and topic in log and kind in _DROPOUT_KINDS:
             ts = np.asarray(log[topic].t, dtype=float)
             last = ts[ts <= t_onset]
@@ -227,7 +237,7 @@ def figures(log: Any, cfg: Config, t_onset: float, target: str, kind: str | None
                     row["sample_to_detect_cycles"] = int(np.count_nonzero((tc > ts[k]) & (tc < tc[i_det])))
     row["peak_cmd_mps"] = float(speed[win].max()) if win.any() else None
     # measured TCP speed: the twin's ground-truth pose if recorded, else the robot state's twist
-    tr = log.get("/truth")
+    tr = log.get(TOPIC_TRUTH)
     if tr is not None and len(tr) > 1:
         tt = np.asarray(tr.t, dtype=float)
         pos = np.asarray(tr["tcp_pose"], dtype=float)[:, :3]
@@ -239,7 +249,7 @@ def figures(log: Any, cfg: Config, t_onset: float, target: str, kind: str | None
         row["peak_force_n"] = float(fp[m].max()) if m.any() else None
         row["force_onset_n"] = float(fp[tt < t_onset][-1]) if (tt < t_onset).any() else None
     else:
-        st = log.get("/robot/state")
+        st = log.get(TOPIC_ROBOT_STATE)
         if st is not None and len(st):
             ts = np.asarray(st.t, dtype=float)
             v = np.linalg.norm(np.asarray(st["tcp_twist"], dtype=float)[:, :3], axis=1)
@@ -269,7 +279,7 @@ def figures(log: Any, cfg: Config, t_onset: float, target: str, kind: str | None
     if cycles is not None:
         complete = complete and n_cmd == cycles
     if delivered is not None:
-        for role, topic in (("wrist", "/wrist/raw"), ("probe", "/probe/raw")):
+        for role, topic in (("wrist", TOPIC_WRIST_RAW), ("probe", TOPIC_PROBE_RAW)):
             got = len(log[topic]) if topic in log else 0
             complete = complete and got == delivered.get(role, 0)
     row["log_complete"] = complete
@@ -334,124 +344,6 @@ def acceptance(row: dict[str, Any], cfg: Config) -> list[str]:
     return bad
 
 
-# ------------------------------------------------------------------------------------------------ emulated
-#: the wire-level faults of the emulated session, in order: (name, target, remote call, args, expect a stop)
-EMULATED_SEQUENCE = (
-    ("garbage", "wrist", "wrist.inject_garbage", (200,), False),
-    ("truncated", "wrist", "wrist.inject_truncated", (), False),
-    ("garbage", "probe", "probe.inject_garbage", (200,), False),
-    ("truncated", "probe", "probe.inject_truncated", (), False),
-    ("nan", "wrist", "wrist.set_nan", (True,), True),
-    ("disconnect", "wrist", "wrist.disconnect", (), None),
-    ("disconnect", "probe", "probe.disconnect", (), None),
-    ("stall", "robot", "ur.stall", (0.3,), True),
-    ("protective_stop", "robot", "ur.protective_stop", (), True),
-)
-
-#: the loaded shared test machine's scheduling gaps (10-25 ms) need wider stale thresholds than a real-time host
-EMULATED_OVERRIDES = ("safety.wrist_stale_s=0.1", "safety.probe_stale_s=0.2", "run.rate_tolerance=0.4")
-
-
-def run_emulated_cases(cfg: Config, out_dir: str | Path, *, quick: bool = False,
-                       progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
-    """The wire-level faults in one ``powersteer run`` session against the emulated bench (see the module doc)."""
-    import io
-    import threading
-
-    from powersteer.config import apply_overrides, config_from_dict
-    from powersteer.emulators.system_process import REMOTE_CALLS, EmulatedSystemProcess, system_ports
-    from powersteer.emulators.ur import free_loopback_host
-    from powersteer.hardware import RunSession
-    from powersteer.record import read_log
-
-    data = _matrix_config(cfg).model_dump(mode="json")
-    data["twin"]["scenario"]["circles_turns"] = 40
-    cfg = config_from_dict(apply_overrides(data, EMULATED_OVERRIDES), "fault matrix (emulated)")
-    seq = [s for s in EMULATED_SEQUENCE if not quick or s[0] in ("garbage", "nan", "disconnect", "protective_stop")]
-    missing = [s[2] for s in seq if s[2] not in REMOTE_CALLS]
-    if missing:
-        raise RuntimeError(f"the emulated system does not offer {', '.join(missing)}")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    onsets: list[tuple[float, float, tuple, dict]] = []
-    emu = EmulatedSystemProcess(cfg, "circles", cfg.faults.matrix_seed,
-                                host=free_loopback_host(system_ports(cfg)), start_after_s=1e6)
-    with emu:
-        ep = emu.endpoints()
-        s = RunSession(cfg, ep["robot"], wrist=ep["wrist"], probe=ep["probe"], out_dir=out, yes=True, plots=False,
-                       stream=io.StringIO(), label="faults")
-        th = threading.Thread(target=s.run, daemon=True, name="fault-matrix-run")
-        th.start()
-        try:
-            _wait(s.armed.is_set, 60.0, "the run to arm")
-            emu.call("start_scenario")
-            _wait(lambda: s.loop.last_command is not None and any(s.loop.last_command.twist_list()), 10.0,
-                  "motion")
-            time.sleep(1.0)
-            for name, target, call, args, _stops in seq:
-                if not th.is_alive():
-                    break
-                if progress is not None:
-                    progress(f"emulated: {target} {name}")
-                stats0 = _reader_counts(s, target)
-                t_on = time.monotonic()
-                emu.call(call, *args)
-                time.sleep(1.0)
-                if name == "nan":
-                    emu.call("wrist.set_nan", False)
-                t_off = time.monotonic()
-                if name == "protective_stop":
-                    th.join(timeout=10.0)
-                    onsets.append((t_on, time.monotonic(), (name, target), {"reader": stats0}))
-                    break
-                # back to healthy, then re-arm if a fault latched
-                _wait(lambda: not s.loop.last_command or not _DETECT.intersection(s.loop.last_command.reasons),
-                      15.0, f"healthy inputs after {target} {name}")
-                time.sleep(0.3)
-                if s.controller.safety.latched or not s.controller.armed:
-                    if not s.rearm():
-                        time.sleep(0.5)
-                        s.rearm()
-                time.sleep(0.8)
-                stats1 = _reader_counts(s, target)
-                onsets.append((t_on, t_off, (name, target), {"reader": stats0, "reader_after": stats1}))
-        finally:
-            s.request_stop()
-            th.join(timeout=15.0)
-    log = read_log(out / "log.mcap")
-    rows = []
-    for i, (t_on, _t_off, (name, target), extra) in enumerate(onsets):
-        t_next = onsets[i + 1][0] if i + 1 < len(onsets) else math.inf
-        row = figures(log, cfg, t_on, target, name, t_end=t_next)
-        row["log_complete"] = bool(log.complete) and s.loop is not None and len(log["/control/command"]) == \
-            s.loop.stats.cycles
-        if "reader_after" in extra:
-            a, b = extra["reader"], extra["reader_after"]
-            row["bad_frames"] = b[0] - a[0]
-            row["bytes_discarded"] = b[1] - a[1]
-            row["reconnects"] = b[2] - a[2]
-        row.update({"world": "emulated", "scenario": "circles", "target": target, "fault": name,
-                    "case": f"emulated/circles/{target}/{name}", "exit_code": s.exit_code})
-        rows.append(row)
-    return rows
-
-
-def _reader_counts(s: Any, target: str) -> tuple[int, int, int]:
-    r = {"wrist": s.wrist, "probe": s.probe}.get(target)
-    if r is None:
-        return (0, 0, 0)
-    st = r.stats
-    return (st.frames_bad, st.bytes_discarded, st.reconnects)
-
-
-def _wait(pred: Callable[[], bool], timeout_s: float, what: str) -> None:
-    t_end = time.monotonic() + timeout_s
-    while not pred():
-        if time.monotonic() > t_end:
-            raise RuntimeError(f"fault matrix: timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.02)
-
-
 # ------------------------------------------------------------------------------------------------ no false alarms
 #: the twin scenarios normal operation is checked on (issue 8: no fault test may trip in them)
 NORMAL_SCENARIOS = ("circles", "stroke", "release", "palpation", "scan", "stiff-grip", "tour")
@@ -474,8 +366,6 @@ def run_normal_operation(cfg: Config, scenarios: Iterable[str] = NORMAL_SCENARIO
 
 
 def _normal_one(cfg: Config, sc: str) -> dict[str, Any]:
-    from powersteer.core.controller import Controller
-    from powersteer.loop import ControlLoop
     from powersteer.twin import Twin
 
     period = cfg.control.period_s
@@ -483,27 +373,19 @@ def _normal_one(cfg: Config, sc: str) -> dict[str, Any]:
     twin = Twin(cfg, scenario=sc, seed=cfg.faults.matrix_seed)
     try:
         twin.hold_scenario()
-        ctl = Controller(cfg)
-        loop = ControlLoop(cfg, ctl, twin, None)
         onsets: dict[str, int] = {}
         prev: set[str] = set()
 
-        def tick() -> None:
+        def count(cmd: Any) -> None:
             nonlocal prev
-            twin.advance(period)
-            cmd = loop.step(twin.time)
             cur = {str(getattr(r, "value", r)) for r in (cmd.reasons if cmd is not None else ())}
             for r in cur - prev:
                 if r not in ("fixture", "not_armed"):
                     onsets[r] = onsets.get(r, 0) + 1
             prev = cur
 
-        ctl.start_rebias()
-        t_end = twin.time + 2.0 * cfg.bias.samples / min(cfg.sensors.wrist_rate_hz, cfg.sensors.probe_rate_hz) + 1.0
-        while ctl.rebiasing and twin.time < t_end:
-            tick()
-        if ctl.rebiasing or not ctl.last_rebias.applied or not ctl.arm():
-            raise RuntimeError(f"normal operation {sc}: the start-up failed")
+        s, tick = _twin_start(cfg, twin, None, None, f"normal operation {sc}", count)
+        loop, ctl = s.loop, s.controller
         onsets.clear()
         twin.start_scenario()
         for _ in range(int(round(twin.duration / period))):
@@ -533,8 +415,10 @@ def _normal_one(cfg: Config, sc: str) -> dict[str, Any]:
 # ------------------------------------------------------------------------------------------------ all of it
 def run_matrix(cfg: Config, out_dir: str | Path, *, quick: bool = False, emulated: bool = True,
                cases: Iterable[tuple[str, str, str]] | None = None,
-               progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
-    """Every twin case (or the quick subset), then the emulated subset; each row with its ``violations``."""
+               progress: Callable[[str], None] | None = None, run_session: Any = None) -> list[dict[str, Any]]:
+    """Every twin case (or the quick subset), then the emulated subset (through ``run_session``, the run session's
+    hardware driver: :func:`~powersteer.analysis.fault_emulated.run_emulated_cases`); each row with its
+    ``violations``."""
     out = Path(out_dir)
     rows = []
     for sc, target, kind in (cases if cases is not None else twin_cases(quick)):
@@ -544,7 +428,11 @@ def run_matrix(cfg: Config, out_dir: str | Path, *, quick: bool = False, emulate
         row["violations"] = acceptance(row, cfg)
         rows.append(row)
     if emulated:
-        for row in run_emulated_cases(cfg, out / "emulated", quick=quick, progress=progress):
+        from powersteer.analysis.fault_emulated import run_emulated_cases
+
+        if run_session is None:
+            raise ValueError("run_matrix: the emulated cases need run_session (the hardware driver, RunSession)")
+        for row in run_emulated_cases(cfg, out / "emulated", run_session, quick=quick, progress=progress):
             row["violations"] = acceptance(row, cfg)
             rows.append(row)
     return rows

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from powersteer.config import Config, apply_overrides, config_from_dict
+from powersteer.record import TOPIC_COMMAND, TOPIC_TRUTH, TOPIC_WRIST_COMPENSATED, TOPIC_WRIST_RAW
 
 __all__ = ["SEED_NUMBERS", "seed_config", "seed_shape", "make_figures"]
 
@@ -66,18 +67,18 @@ def _run(args: tuple[dict, str, int, str]) -> dict[str, Any]:
     from scipy.spatial.transform import Rotation
 
     from powersteer.record import read_log
-    from powersteer.sim import run_sim
+    from powersteer.session.twin import run_twin
 
     data, scenario, seed, keep = args
     cfg = config_from_dict(data, "figure run")
     tmp = Path(keep) if keep else Path(tempfile.mkdtemp(prefix="powersteer-fig-"))
     try:
-        run_sim(cfg, scenario, seed=seed, out_dir=tmp, plots=False, snapshot=False, record=True)
+        run_twin(cfg, scenario, seed=seed, out_dir=tmp, plots=False, snapshot=False, record=True)
         log = read_log(tmp / "log.mcap")
     finally:
         if not keep:
             shutil.rmtree(tmp, ignore_errors=True)
-    tr, cmd, wr, wc = log["/truth"], log["/control/command"], log["/wrist/raw"], log["/wrist/compensated"]
+    tr, cmd, wr, wc = log[TOPIC_TRUTH], log[TOPIC_COMMAND], log[TOPIC_WRIST_RAW], log[TOPIC_WRIST_COMPENSATED]
     seg = np.asarray(tr["segment"])
     t0 = float(np.asarray(tr.t)[int(np.argmax(seg != "held"))])
     R = Rotation.from_euler("ZYX", cfg.frames.wrist_zyx_rad).as_matrix()

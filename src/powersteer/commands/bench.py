@@ -27,7 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from powersteer.analysis.bench import as_json, markdown_table, print_progress, run_bench, write_outputs
+    from powersteer.analysis.bench import print_progress, run_bench
+    from powersteer.analysis.bench_report import as_json, markdown_table, write_outputs
 
     cfg = load_config(args.config, args.overrides)
     if args.seeds is not None and args.seeds < 1:
@@ -38,9 +39,9 @@ def run(args: argparse.Namespace) -> int:
                     progress=print_progress)
     paths = write_outputs(res, args.out, cfg.evaluation, plots=not args.no_plots)
     if args.json:
-        from powersteer.analysis.bench import _jd
+        from powersteer.session import json_default
 
-        print(json.dumps(as_json(res), default=_jd))
+        print(json.dumps(as_json(res), default=json_default))
     else:
         print(markdown_table(res, cfg.evaluation))
         best = res.best()

@@ -104,7 +104,7 @@ def _collect_on_robot(cfg, args: argparse.Namespace, out: Path, progress) -> int
 
     from powersteer.correction.data import save_pairs
     from powersteer.correction.robot import collect_on_robot
-    from powersteer.hardware import EXIT_USAGE
+    from powersteer.hardware import EXIT_USAGE, RunSession
 
     old: dict = {}
 
@@ -115,7 +115,7 @@ def _collect_on_robot(cfg, args: argparse.Namespace, out: Path, progress) -> int
         old.update({s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)})
 
     try:
-        pairs, session = collect_on_robot(cfg, args.robot, wrist=args.wrist, probe=args.probe,
+        pairs, session = collect_on_robot(cfg, args.robot, run_session=RunSession, wrist=args.wrist, probe=args.probe,
                                           samples=args.samples, day=args.day or 0, out_dir=args.log_dir,
                                           progress=progress, on_session=on_session)
     except ValueError as exc:

@@ -40,6 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from powersteer.analysis.fault_matrix import fuzz_summary, render_markdown, run_matrix, run_normal_operation
+    from powersteer.hardware import RunSession
 
     cfg = load_config(args.config, args.overrides)
 
@@ -47,7 +48,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"powersteer faults: {text}", file=sys.stderr, flush=True)
 
     def go(runs: Path) -> list[dict]:
-        return run_matrix(cfg, runs, quick=args.quick, emulated=not args.no_emulated, progress=progress)
+        return run_matrix(cfg, runs, quick=args.quick, emulated=not args.no_emulated, progress=progress,
+                          run_session=RunSession)
 
     try:
         if args.runs is not None:

@@ -1,13 +1,13 @@
 """Paired probe data on real (or emulated) hardware: ``powersteer collect probe-pairs --robot HOST``.
 
-As in the seed (SPEC §4): the robot holds still, both sensors are zeroed hands off, then the operator
-presses the probe's tip in varied directions with the hand off the tool, so that the wrist sensor feels
-the probe's force alone and is the reference. The session is ``powersteer run``'s
-(:class:`~powersteer.hardware.RunSession`: device checks, the Robotiq's own zero, the controller's rebias
-with its stillness check) as a dry run — every speedL is a zero twist, so the robot holds its pose and
-its watchdog stays fed however the probe is pushed. A wrapper around the session's world keeps every
-wrist and probe sample and robot pose that arrives after arming; the session stops once ``samples``
-probe samples are in. Each pair is then
+As in the seed (SPEC §4): the robot holds still, both sensors are zeroed hands off, then the operator presses the
+probe's tip in varied directions with the hand off the tool, so that the wrist sensor feels the probe's force
+alone and is the reference. The session is ``powersteer run``'s (its hardware driver,
+:class:`~powersteer.hardware.RunSession`, passed in as ``run_session`` by the command: device checks, the
+Robotiq's own zero, the controller's rebias with its stillness check) as a dry run — every speedL is a zero twist,
+so the robot holds its pose and its watchdog stays fed however the probe is pushed. A wrapper around the session's
+world keeps every wrist and probe sample and robot pose that arrives after arming; the session stops once
+``samples`` probe samples are in. Each pair is then
 
 * ``reading_sensor``: the probe reading minus the rebias offset (what the controller sees);
 * ``reference_sensor``: the wrist force, zeroed and gravity-compensated at its pose (the controller's
@@ -116,18 +116,18 @@ def pairs_from_samples(controller: Any, wrist: list, probe: list, poses: list, m
     return ProbePairs(tp - tp[0], Y, np.full_like(Y, np.nan), ref, meta)
 
 
-def collect_on_robot(cfg: Config, robot_host: str, *, wrist: str | None = None, probe: str = "variense",
-                     samples: int | None = None, day: int = 0, out_dir: str | Path | None = None,
-                     stream: TextIO | None = None, progress=None, on_session=None,  # noqa: ANN001
-                     session_kw: dict[str, Any] | None = None) -> tuple[ProbePairs | None, Any]:
+def collect_on_robot(cfg: Config, robot_host: str, *, run_session: Any, wrist: str | None = None,
+                     probe: str = "variense", samples: int | None = None, day: int = 0,
+                     out_dir: str | Path | None = None, stream: TextIO | None = None, progress=None,  # noqa: ANN001
+                     on_session=None, session_kw: dict[str, Any] | None = None,  # noqa: ANN001
+                     ) -> tuple[ProbePairs | None, Any]:
     """Record ``samples`` pairs on the robot at ``robot_host`` (see the module docstring).
 
-    ``on_session(session)`` is called before the session runs (e.g. to route Ctrl-C to its
-    ``request_stop``). Returns the pairs (None when the session ended before arming: its ``exit_reason``
-    says why) and the :class:`~powersteer.hardware.RunSession` (its messages, exit code and log under
+    ``run_session``: the run session's hardware driver class (:class:`powersteer.hardware.RunSession`), called as
+    ``run_session(cfg, robot_host, wrist=..., probe=..., ...)``. ``on_session(session)`` is called before the
+    session runs (e.g. to route Ctrl-C to its ``request_stop``). Returns the pairs (None when the session ended
+    before arming: its ``exit_reason`` says why) and the session (its messages, exit code and log under
     ``out_dir``)."""
-    from powersteer.hardware import RunSession
-
     if probe == "none":
         raise ValueError("collect probe-pairs needs the probe sensor: --probe none records nothing to correct")
     n_want = int(samples if samples is not None else cfg.probe_correction.collect.samples)
@@ -140,7 +140,7 @@ def collect_on_robot(cfg: Config, robot_host: str, *, wrist: str | None = None, 
         return box["rec"]
 
     kw = dict(session_kw or {})
-    s = RunSession(cfg, robot_host, wrist=wrist, probe=probe, out_dir=out_dir, dry_run=True, plots=False,
+    s = run_session(cfg, robot_host, wrist=wrist, probe=probe, out_dir=out_dir, dry_run=True, plots=False,
                    stream=stream, label="probe-pairs", wrap_world=wrap, **kw)
     s.say("probe pairs: the robot holds still (dry run: zero speedL). Once armed, press the probe's tip in "
           f"varied directions with the hand OFF the tool (the wrist sensor is the reference) until {n_want} "
