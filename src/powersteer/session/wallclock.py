@@ -36,6 +36,7 @@ from powersteer.devices.ur import RobotConnectionLost
 from powersteer.loop import CollectorFreeze
 from powersteer.session import summary as summ
 from powersteer.session.messages import Names, fmt_faults
+from powersteer.session.rebias import rebias_timeout_s
 from powersteer.session.session import Requests, Session
 from powersteer.session.status import Terminal, status_line
 
@@ -167,6 +168,7 @@ class WallClockRun:
         self.loop: Any = None
         self.recorder: Any = None
         self.robot: Any = None
+        self.probe: Any = None   # the probe sensor's reader (None: no probe; the driver's)
         self.confirm: Callable[[str], bool] | None = None   # asks the operator (the driver's)
         self.t_armed: float | None = None
         self.t_end: float | None = None
@@ -224,9 +226,7 @@ class WallClockRun:
         return self.requests.ask("rebias", timeout_s, refuse)
 
     def _rebias_timeout_s(self) -> float:
-        from powersteer.session.rebias import rebias_timeout_s
-
-        return rebias_timeout_s(self.cfg, getattr(self, "probe", None) is not None)
+        return rebias_timeout_s(self.cfg, self.probe is not None)
 
     # ------------------------------------------------------------------ output
     def say(self, text: str) -> None:
