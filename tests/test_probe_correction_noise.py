@@ -150,6 +150,7 @@ def test_press_sequence_has_its_share_of_quick_presses():
 def test_sim_gives_the_controller_the_twins_grip_as_the_hands_off_signal(tmp_path, monkeypatch):
     """powersteer sim with the online re-fit on an external hands-off signal: the re-fit runs while the
     twin's hand is off the tool (the release scenario's coast) and only then."""
+    import powersteer.correction.io as cio
     import powersteer.sim as sim
     from powersteer.config import config_from_dict
 
@@ -157,13 +158,13 @@ def test_sim_gives_the_controller_the_twins_grip_as_the_hands_off_signal(tmp_pat
     cfg0 = Config().probe_correction.linear.model_copy(update={"lags": 2})
     path = save_correction(fit_linear(Y, F, cfg0, sensor_noise_std_n=NOISE), tmp_path / "c.npz")
     seen = {}
-    attach = sim.attach_probe_correction
+    attach = cio.attach_probe_correction   # called by the run session's build_controller
 
     def spy(ctl, cfg):
         seen["ctl"] = ctl
         return attach(ctl, cfg)
 
-    monkeypatch.setattr(sim, "attach_probe_correction", spy)
+    monkeypatch.setattr(cio, "attach_probe_correction", spy)
     cfg = config_from_dict({"bias": {"samples": 100}, "probe_correction": {
         "file": str(path), "linear": {"lags": 2}, "online": {"enabled": True, "hands_off": "external"}}})
     sim.run_sim(cfg, "release", out_dir=tmp_path / "run", plots=False, snapshot=False, record=False)
