@@ -23,6 +23,7 @@ from device_helpers import fast_devices, hub_fixture, quiet, reader_on, wait_unt
 from powersteer.devices.robotiq import RobotiqSerialReader, RobotiqTcpReader
 from powersteer.emulators.pty import PtyPort
 from powersteer.emulators.sensors import RobotiqSerialEmulator
+
 pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
 
 

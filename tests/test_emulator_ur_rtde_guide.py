@@ -25,7 +25,6 @@ from powersteer.emulators.ur import UrEmulator, free_loopback_host
 from powersteer.emulators.ur_process import UrEmulatorProcess
 from powersteer.twin import Twin
 
-
 pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)
 # ------------------------------------------------------------------------------------------------
 # a minimal RTDE client, from the RTDE guide

@@ -7,6 +7,7 @@ import json
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 from powersteer.config import load_config
 
@@ -39,7 +40,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from powersteer.analysis.fault_emulated import run_emulated_cases
     from powersteer.analysis.fault_matrix import fuzz_summary, render_markdown, run_matrix, run_normal_operation
+    from powersteer.hardware import RunSession
 
     cfg = load_config(args.config, args.overrides)
 
@@ -47,7 +50,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"powersteer faults: {text}", file=sys.stderr, flush=True)
 
     def go(runs: Path) -> list[dict]:
-        return run_matrix(cfg, runs, quick=args.quick, emulated=not args.no_emulated, progress=progress)
+        def emulated(cfg: Any, out: Path, **kw: Any) -> list[dict]:
+            return run_emulated_cases(cfg, out, RunSession, **kw)
+
+        return run_matrix(cfg, runs, quick=args.quick, progress=progress,
+                          run_emulated=None if args.no_emulated else emulated)
 
     try:
         if args.runs is not None:

@@ -501,17 +501,3 @@ class SerialReader(SensorReader[S]):
         if ser is not None:
             ser.close()
 
-
-# until every caller imports them from powersteer.devices.factory (hardware.py still names this module)
-_MOVED_TO_FACTORY = frozenset({"open_wrist", "open_probe", "WRIST_SPECS", "PROBE_SPECS"})
-
-
-def __getattr__(name: str) -> Any:
-    """``open_wrist``, ``open_probe`` and their spec lists live in :mod:`powersteer.devices.factory`; a caller
-    still naming ``powersteer.devices.reader`` gets them from there, on first use (this module imports none
-    of its subclasses)."""
-    if name in _MOVED_TO_FACTORY:
-        import importlib
-
-        return getattr(importlib.import_module("powersteer.devices.factory"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
