@@ -1,4 +1,8 @@
-"""``powersteer faults``: the fault matrix (issue 8) on the twin and the emulated bench; writes docs/reliability.md."""
+"""``powersteer faults``: the fault matrix (issue 8) on the twin and the emulated bench.
+
+The table goes next to the run's output (``--runs DIR``, or a new folder ``powersteer-faults-*`` in the system's
+temporary directory that is kept), as ``reliability.md``; the committed report ``docs/reliability.md`` is written
+only when asked (``--out docs/reliability.md``), so a quick run never overwrites the full one."""
 
 from __future__ import annotations
 
@@ -16,13 +20,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("faults", help="inject every fault, measure detection, stop, peaks and the log",
                        description="Run the fault matrix: every fault on the twin (circles, palpation) and the "
-                       "wire-level faults on the emulated bench, then write the table (docs/reliability.md).")
+                       "wire-level faults on the emulated bench, then write the table: reliability.md next to "
+                       "the cases' logs (--runs DIR), or --out FILE; the committed report is written only with "
+                       "--out docs/reliability.md.")
     p.add_argument("--quick", action="store_true", help="a small subset (one case per detection path)")
     p.add_argument("--json", action="store_true", help="print one JSON object per case on stdout")
-    p.add_argument("--out", default="docs/reliability.md", metavar="FILE",
-                   help="the Markdown table to write (default docs/reliability.md); '-' writes none")
-    p.add_argument("--runs", default=None, metavar="DIR", help="keep each case's log here (default: a temporary "
-                   "folder, removed afterwards)")
+    p.add_argument("--out", default=None, metavar="FILE",
+                   help="the Markdown table to write (default: reliability.md in the --runs folder); "
+                   "--out docs/reliability.md regenerates the committed report; '-' writes none")
+    p.add_argument("--runs", default=None, metavar="DIR", help="keep each case's log (and the table) here "
+                   "(default: a new folder powersteer-faults-* in the system's temporary directory, kept; its "
+                   "path is printed)")
     p.add_argument("--no-emulated", action="store_true", help="twin cases only (no emulated bench)")
     p.add_argument("--no-normal", action="store_true", help="skip the normal-operation runs (every twin scenario "
                    "without a fault: no fault test may trip)")
@@ -46,15 +54,11 @@ def run(args: argparse.Namespace) -> int:
     def progress(text: str) -> None:
         print(f"powersteer faults: {text}", file=sys.stderr, flush=True)
 
-    def go(runs: Path) -> list[dict]:
-        return run_matrix(cfg, runs, quick=args.quick, emulated=not args.no_emulated, progress=progress)
-
+    runs = Path(args.runs) if args.runs is not None else Path(tempfile.mkdtemp(prefix="powersteer-faults-"))
+    out = runs / "reliability.md" if args.out is None else (None if args.out == "-" else Path(args.out))
+    progress(f"the cases' logs go to {runs}" + (f", the table to {out}" if out is not None else ""))
     try:
-        if args.runs is not None:
-            rows = go(Path(args.runs))
-        else:
-            with tempfile.TemporaryDirectory(prefix="powersteer-faults-") as tmp:
-                rows = go(Path(tmp))
+        rows = run_matrix(cfg, runs, quick=args.quick, emulated=not args.no_emulated, progress=progress)
     except RuntimeError as exc:
         print(f"powersteer faults: {exc}", file=sys.stderr)
         return 1
@@ -66,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"powersteer faults: {exc}", file=sys.stderr)
             return 1
     fuzz = None
-    fuzz_json = Path(args.out).parent / "fuzz-long.json" if args.out != "-" else None
+    fuzz_json = out.parent / "fuzz-long.json" if out is not None else None
     if args.fuzz_log is not None:
         try:
             text = Path(args.fuzz_log).read_text(encoding="utf-8", errors="replace")
@@ -89,9 +93,9 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps(r))
     cmd = "powersteer faults" + (" --quick" if args.quick else "") + (" --no-emulated" if args.no_emulated else "") \
         + (" --no-normal" if args.no_normal else "") \
-        + (f" --fuzz-log <output of the long fuzz run> --fuzz-examples {args.fuzz_examples}" if args.fuzz_log else "")
-    if args.out != "-":
-        out = Path(args.out)
+        + (f" --fuzz-log <output of the long fuzz run> --fuzz-examples {args.fuzz_examples}" if args.fuzz_log else "") \
+        + (f" --out {args.out}" if args.out not in (None, "-") else "")
+    if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(render_markdown(rows, cfg, command=cmd, normal=normal, fuzz=fuzz), encoding="utf-8")
         print(f"powersteer faults: wrote {out}", file=sys.stderr)
