@@ -545,6 +545,27 @@ class SafetyConfig(Section):
         "(1 count ~ 0.05 N, devices.loadcell_gain_n_per_count) repeats the same count in air and at a steady "
         "press by nature; its pinned-output check (devices.loadcell_pinned_samples) stands in for it",
     )
+    probe_follow_contact_n: float = F(
+        5.0, "in-run load-cell cross-check (powersteer.probe_check.ProbeFollowMonitor): judged only while hands off "
+        "and the wrist feels at least this force along the probe axis (a contact: above the wrist noise, 0.33 N "
+        "sigma, twin.wrist.noise_std, and the compensation gate contact.gate_high_n; assumed)", gt=0.0,
+    )
+    probe_follow_ratio: float = F(
+        0.3, "in-run load-cell cross-check: the probe sensor must show at least this fraction of the wrist's axial "
+        "force (a healthy cell shows ~1; a stuck one ~0; room for the 50 Hz cell lagging the wrist; assumed)",
+        gt=0.0, lt=1.0,
+    )
+    probe_follow_s: float = F(
+        0.2, "in-run load-cell cross-check: reported when the probe has not followed the wrist for this long "
+        "without a break (10 samples of a 50 Hz cell; assumed)", gt=0.0,
+    )
+    probe_follow_tip_moment_nm: float = F(
+        0.15, "in-run load-cell cross-check without a hand-presence signal (Controller.hands_off is None): hands "
+        "off is taken as the wrist wrench acting at the probe tip, its moment about the TCP below this. A hand at "
+        "the grip point (frames.grip_point_tcp_m, 3 cm off the axis) pushing 5 N along the axis makes 0.15 N·m; "
+        "the wrist's torque noise is 0.03 N·m per axis (twin.wrist.noise_std): 0.15 is ~3 sigma of the norm "
+        "(assumed)", gt=0.0,
+    )
     jump_step_n: float = F(
         3.0, "sensor jump test (bias jump, wrist/probe disagreement): a change of the residual r = wrist force "
         "(zeroed, gravity-compensated) - probe force, base frame, between two wrist samples larger than this is a "
@@ -1307,6 +1328,39 @@ class RunConfig(Section):
     phase_gain: float = F(
         0.1, "phase lock: fraction of the phase error corrected per wrist sample (a slow first-order loop; "
         "assumed)", gt=0.0, le=1.0,
+    )
+    probe_check: Literal["refuse", "warn", "off"] = F(
+        "refuse", "start-up press check of a load-cell probe (issue 18; powersteer.probe_check): the robot presses "
+        "the probe on the surface below home (hands off) with the wrist sensor as the reference; a cell that does "
+        "not respond (stuck: the seed's saturated cell moved one ADC bit, SPEC §2) blinds the contact "
+        "compensation, the contact fixture and safety.probe_force_limit_n, so the run refuses to arm ('warn': it "
+        "says so and arms; 'off': no press)",
+    )
+    probe_press_force_n: float = F(
+        10.0, "press check: the guarded press stops when the wrist feels this force along the probe axis (the "
+        "palpation force, twin.scenario.palpation_force_n; 200 counts of a healthy cell, "
+        "devices.loadcell_gain_n_per_count)", gt=0.0, le=40.0,
+    )
+    probe_press_speed_mps: float = F(
+        0.01, "press check: descent speed along the probe axis; at 1 cm/s a 20 ms sensing-and-stop delay adds "
+        "0.2 mm, 0.6 N on a 3000 N/m phantom (twin.phantom.stiffness_n_per_m; press on a phantom or foam, not a "
+        "hard table; assumed)", gt=0.0, le=0.05,
+    )
+    probe_press_travel_m: float = F(
+        0.12, "press check: the probe descends at most this far; nothing felt by then is 'no press' (home is "
+        "10 cm above the phantom surface, twin.phantom.surface_z_m; assumed)", gt=0.0, le=0.5,
+    )
+    probe_press_baseline_s: float = F(
+        0.5, "press check: hands-off readings averaged before the press (25 samples of a 50 Hz cell; assumed)",
+        gt=0.0,
+    )
+    probe_press_hold_s: float = F(
+        0.5, "press check: readings under the press compared with the baseline "
+        "(LoadCellHealth.check_response; 25 samples of a 50 Hz cell; assumed)", gt=0.0,
+    )
+    probe_press_timeout_s: float = F(
+        20.0, "press check by hand (powersteer check probe without --robot): wait this long for the operator's "
+        "press (assumed)", gt=0.0,
     )
 
 
