@@ -30,6 +30,7 @@ REALTIME_FILES = frozenset(
         "test_probe_pairs_robot.py",
         "test_crash_recording.py",
         "test_run_sigkill.py",
+        "test_probe_check_bench.py",
         "test_run_robot_loss.py",
     }
 )

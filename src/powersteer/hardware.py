@@ -392,6 +392,7 @@ class RunSession:
         self._healthy_note = False
         self._status_next = 0.0
         self._status_len = 0
+        self._probe_follow: Any = None           # issue 18: powersteer.probe_check.ProbeFollowMonitor (a load cell)
 
     # ------------------------------------------------------------------ control from other threads
     def request_stop(self) -> None:
@@ -620,6 +621,21 @@ class RunSession:
                 self.robot.movel(home, cfg.run.home_speed_mps, cfg.run.home_accel_mps2)
             except DeviceError as exc:
                 raise RunError(f"home move failed: {exc}") from None
+        # -- issue 18 (powersteer.probe_check): a load cell is pressed against the wrist before the rebias; the
+        # in-run cross-check is fed by _tick
+        if self.controller.probe_sensor == "loadcell" and self.probe is not None:
+            from powersteer.probe_check import ProbeCheckRefused, ProbeFollowMonitor, startup_probe_check
+
+            self._probe_follow = ProbeFollowMonitor.from_config(cfg)
+            try:
+                startup_probe_check(cfg, self.robot, self.wrist, self.probe, say=self.say,
+                                    event=lambda text: self.loop.event(time.monotonic(), text),
+                                    check_stop=self._check_stop, dry_run=self.dry_run,
+                                    confirm=None if self.yes else self._ask)
+            except ProbeCheckRefused as exc:
+                raise RunError(str(exc)) from None
+            except DeviceError as exc:
+                raise RunError(f"probe check: {exc}", EXIT_FAULT) from None
         # -- rebias: the Robotiq's own zero, then the controller's average (hands off)
         self.say("rebias: hands off the tool, robot still")
         self.loop.event(time.monotonic(), "rebias: hands off, robot still")
@@ -783,6 +799,11 @@ class RunSession:
         faults = frozenset(r for r in cmd.reasons if (r in FAULT_REASONS or r is Reason.PROBE_STALE)
                            and not loop.no_sample_yet(r))
         self._announce_faults(faults, t)
+        if self._probe_follow is not None and self.t_armed is not None:  # issue 18: the load cell follows the wrist
+            note = self._probe_follow.observe(t, self.controller, loop.state, loop.wrist)
+            if note is not None:
+                loop.event(t, note)
+                self.say(note)
         while self._notes:
             self.say(self._notes.popleft())
         if self.t_armed is not None:

@@ -251,11 +251,12 @@ def operator_press(cfg: Config, wrist: Any, probe: Any, *, say: Callable[[str], 
 def robot_press(cfg: Config, robot: Any, wrist: Any, probe: Any, *, say: Callable[[str], None],
                 check_stop: Callable[[], None] = lambda: None, judge: PressCheck | None = None) -> PressVerdict:
     """The press by the robot (see the module docstring). Starts where the robot is (the probe pointing at the
-    surface), returns there with moveL at ``run.home_speed_mps``. ``speedl`` every ``control.period_s`` keeps the
-    robot's watchdog fed. The descent stops when the wrist's change along the probe axis reaches
+    surface), returns there with moveL at ``run.home_speed_mps``. A ``speedl`` every ``control.period_s`` (as
+    the run's loop) keeps the robot's watchdog fed. The descent stops when the wrist's change along the probe axis reaches
     ``run.probe_press_force_n``, or its norm 1.5 times that (a knock from the side), or after
     ``run.probe_press_travel_m``."""
-    r, period = cfg.run, cfg.control.period_s
+    r, period = cfg.run, cfg.control.period_s   # the loop's rate: the emulated controller's watchdog runs on
+    # its own (sim) clock, which catches up in bursts on a loaded host; frequent commands keep it fed
     judge = judge or PressCheck.from_config(cfg, timeout_s=math.inf)
     project = axial_projector(cfg)
     st = robot.robot_state()
@@ -270,6 +271,10 @@ def robot_press(cfg: Config, robot: Any, wrist: Any, probe: Any, *, say: Callabl
         f"{r.probe_press_speed_mps * 1e3:g} mm/s, until the wrist feels {r.probe_press_force_n:g} N, at most "
         f"{r.probe_press_travel_m * 1e2:g} cm down)")
     moved = False
+    from powersteer.loop import CollectorFreeze
+
+    collector = CollectorFreeze()   # a full collection can outlast the robot's 0.1 s RTDE watchdog (see there)
+    collector.freeze()
     try:
         phase = "baseline"
         while judge.verdict is None:
@@ -307,11 +312,24 @@ def robot_press(cfg: Config, robot: Any, wrist: Any, probe: Any, *, say: Callabl
                 else:
                     robot.speedl(zero, accel)
             time.sleep(max(0.0, t_next - time.monotonic()))
+    except BaseException as exc:
+        # stop where it is (in contact the press stays at most the press force); back up unless the robot failed
+        from powersteer.devices.errors import DeviceError
+
+        try:
+            robot.speed_stop(cfg.safety.stop_decel_mps2)
+            if moved and not isinstance(exc, DeviceError):
+                say("probe check: interrupted; back to the start pose")
+                robot.movel(start, r.home_speed_mps, r.home_accel_mps2)
+        except DeviceError:
+            pass
+        raise
     finally:
-        robot.speed_stop(cfg.safety.stop_decel_mps2)
-        if moved:
-            say("probe check: back to the start pose")
-            robot.movel(start, r.home_speed_mps, r.home_accel_mps2)
+        collector.release()
+    robot.speed_stop(cfg.safety.stop_decel_mps2)
+    if moved:
+        say("probe check: back to the start pose")
+        robot.movel(start, r.home_speed_mps, r.home_accel_mps2)
     return judge.verdict
 
 

@@ -84,6 +84,12 @@ class EmulatedSystem:
             # connect and check (~2 s), rebias (bias.samples at the slower sensor's rate), arm, plus a margin
             slow = min(cfg.sensors.wrist_rate_hz, cfg.sensors.probe_rate_hz)
             start_after_s = 3.0 + cfg.bias.samples / slow + 2.0
+            if probe == "loadcell" and cfg.run.probe_check != "off":
+                # and the run's press check of the load cell (powersteer.probe_check): baseline, the longest
+                # descent, the hold, the way back
+                r = cfg.run
+                start_after_s += (r.probe_press_baseline_s + r.probe_press_travel_m / r.probe_press_speed_mps
+                                  + r.probe_press_hold_s + r.probe_press_travel_m / r.home_speed_mps)
         self.start_after_s = float(start_after_s)
         self.scenario_started = threading.Event()
         self._stop = threading.Event()
