@@ -171,3 +171,127 @@ def test_observe_takes_hands_off_from_where_the_force_acts(where, expect_report)
                           rotvec_to_matrix(np.asarray(CFG.robot.home_tcp_pose)[3:6]))
         assert m2.observe(t, ctl2, st, s) is None
     assert math.isclose(float(ctl2.last_probe_unfiltered_base[2]), 8.0, abs_tol=1e-9)
+
+
+class _Bench:
+    """A robot over a sprung surface and its two sensors, synthetic: the TCP moves at the commanded speed on the
+    bench's own clock, which each robot_state() advances by one control period (so the result does not depend on
+    the host's load), the surface ``gap_m`` below the start pushes back with ``k_n_per_m`` times the indentation, the wrist
+    reads that force in its own frame (plus the tool's constant weight) and the cell reads it along its axis
+    through the calibration (``stuck``: a constant count near the top of the ADC)."""
+
+    def __init__(self, gap_m: float, k_n_per_m: float = 3000.0, stuck: bool = False) -> None:
+        from powersteer.core.frames import SensorMount
+
+        self.now = 0.0
+        self.pose = np.asarray(CFG.robot.home_tcp_pose, dtype=float).copy()
+        self.start_z = float(self.pose[2])
+        self.v = np.zeros(3)
+        self.min_z = self.start_z
+        self.gap, self.k, self.stuck = gap_m, k_n_per_m, stuck
+        self.wm = SensorMount.from_config(CFG.frames, "wrist", CFG.robot.home_tcp_pose)
+        self.seq = 0
+        self.moves: list[list[float]] = []
+        self.max_force_n = 0.0
+        self.wrist, self.probe = self._Reader(self, "w"), self._Reader(self, "p")
+
+    class _Reader:
+        def __init__(self, bench, kind):
+            self.b, self.kind, self.t_next = bench, kind, None
+
+        def poll(self):
+            b, now = self.b, self.b.now
+            hz = WRIST_HZ if self.kind == "w" else CELL_HZ
+            if self.t_next is None:
+                self.t_next = now
+            out = []
+            while self.t_next <= now:
+                b.seq += 1
+                f = b.force_n()
+                if self.kind == "w":
+                    fs = b.wm.base_R_sensor_home.T @ np.array([0.0, 0.0, f]) + np.array([0.3, -0.2, -4.7])
+                    out.append(WrenchSample(t=self.t_next, seq=b.seq, wrench_sensor=np.concatenate([fs, np.zeros(3)])))
+                else:
+                    c = 860 if b.stuck else round(OFFSET + (-f) / GAIN)
+                    out.append(ProbeSample(t=self.t_next, seq=b.seq,
+                                           force_sensor=np.array([0.0, 0.0, GAIN * (c - OFFSET)])))
+                self.t_next += 1.0 / hz
+            return out
+
+    def _integrate(self):
+        dt = CFG.control.period_s
+        self.now += dt
+        self.pose[:3] += self.v * dt
+        self.min_z = min(self.min_z, float(self.pose[2]))
+        self.max_force_n = max(self.max_force_n, self.force_n())
+
+    def force_n(self) -> float:
+        return self.k * max(0.0, (self.start_z - self.gap) - self.pose[2])
+
+    def robot_state(self):
+        self._integrate()
+        return RobotState(t=self.now, tcp_pose=self.pose.copy(), tcp_twist=np.r_[self.v, 0, 0, 0])
+
+    def speedl(self, twist, accel):
+        self.v = np.asarray(twist[:3], dtype=float)
+
+    def speed_stop(self, decel):
+        self.v = np.zeros(3)
+
+    def movel(self, pose, speed, accel):
+        self.v = np.zeros(3)
+        self.moves.append(list(pose))
+        self.pose = np.asarray(pose, dtype=float).copy()
+
+
+FAST_CFG = load_config(None, ["run.probe_press_speed_mps=0.05", "run.probe_press_travel_m=0.03",
+                              "run.probe_press_baseline_s=0.2", "run.probe_press_hold_s=0.2"])
+
+
+@pytest.mark.parametrize("stuck", [False, True])
+def test_the_robot_press_stops_at_the_press_force_and_returns(stuck):
+    """The guarded descent along the tool's z (down at home) stops once the wrist feels the press, holds, and
+    moves back to the start pose; the verdict follows the cell."""
+    from powersteer.probe_check import robot_press
+
+    b = _Bench(gap_m=0.01, stuck=stuck)
+    said = []
+    v = robot_press(FAST_CFG, b, b.wrist, b.probe, say=said.append)
+    assert v.status == ("stuck" if stuck else "ok"), v.reason
+    # the stop: 10 N at 3000 N/m is 3.3 mm into the surface; the wrist reading that shows it comes at most one
+    # wrist period (10 ms: 0.5 mm, 1.5 N at 5 cm/s) plus a control period after the force was reached
+    assert FAST_CFG.run.probe_press_force_n <= b.max_force_n < FAST_CFG.run.probe_press_force_n + 2.0
+    assert v.press_n == pytest.approx(-b.max_force_n, abs=1.5)
+    assert b.moves == [list(np.asarray(CFG.robot.home_tcp_pose, dtype=float))]   # back to where it started
+    assert any(m.startswith("probe check: pressed after 1") for m in said), said   # 10 mm gap + ~3 mm
+
+
+def test_nothing_under_the_probe_is_no_press_and_the_start_up_step_refuses_only_a_bad_cell():
+    from powersteer.probe_check import ProbeCheckRefused, robot_press, startup_probe_check
+
+    b = _Bench(gap_m=0.5)
+    v = robot_press(FAST_CFG, b, b.wrist, b.probe, say=lambda m: None)
+    assert v.status == "no_press" and "3.0 cm down" in v.reason and "is there a surface" in v.reason
+    assert 0.03 <= b.start_z - b.min_z < 0.0302 and b.moves   # it went the whole travel, then back
+
+    def step(cell_stuck: bool, mode: str, gap: float = 0.01):
+        cfg = load_config(None, [f"run.probe_check={mode}", "run.probe_press_speed_mps=0.05",
+                                 "run.probe_press_travel_m=0.03", "run.probe_press_baseline_s=0.2",
+                                 "run.probe_press_hold_s=0.2"])
+        bb = _Bench(gap_m=gap, stuck=cell_stuck)
+        said, events = [], []
+        v = startup_probe_check(cfg, bb, bb.wrist, bb.probe, say=said.append, event=events.append,
+                                check_stop=lambda: None, dry_run=False)
+        return v, said, events
+
+    with pytest.raises(ProbeCheckRefused, match=r"^probe check: loadcell unusable: stuck.*does not arm"):
+        step(True, "refuse")
+    v, said, events = step(True, "warn")
+    assert v.status == "stuck" and said[-1].startswith("WARNING probe check: loadcell unusable: stuck")
+    assert events == [f"probe check: stuck: {v.reason}"]
+    v, said, _ = step(False, "refuse")
+    assert v.status == "ok" and said[-1].startswith("probe check ok: loadcell responds as calibrated")
+    v, said, _ = step(True, "refuse", gap=0.5)      # nothing under it: not judged, a warning, no refusal
+    assert v.status == "no_press" and said[-1].startswith("warning: load cell not checked")
+    v, said, _ = step(True, "off")
+    assert v is None and said == []

@@ -330,6 +330,8 @@ def robot_press(cfg: Config, robot: Any, wrist: Any, probe: Any, *, say: Callabl
     if moved:
         say("probe check: back to the start pose")
         robot.movel(start, r.home_speed_mps, r.home_accel_mps2)
+    for rd in (wrist, probe):
+        rd.poll()   # the readings of the press and of the way back are not for whoever reads next (a rebias)
     return judge.verdict
 
 
