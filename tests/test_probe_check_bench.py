@@ -4,7 +4,9 @@ output by less than one ADC bit, twin.loadcell) and with a healthy one. The robo
 palpation phantom (10 cm below home) until the Robotiq feels run.probe_press_force_n, holds, and returns home.
 
 The descent runs at 2 cm/s here instead of the default 1 cm/s (half the wall time; the stop adds ~0.4 mm, ~1 N on
-the 3000 N/m phantom)."""
+the 3000 N/m phantom), and the robot's watchdog allows 0.5 s instead of 0.1 s (devices.ur_watchdog_min_hz): on a
+loaded shared host a 0.1 s scheduling gap of the client or of the emulator's RTDE thread stops the control script,
+which is what the watchdog is for, not what is tested here."""
 
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ from powersteer.cli import main
 from powersteer.hardware import EXIT_STARTUP
 
 FAST = "run.probe_press_speed_mps=0.02"
+LOADED = "devices.ur_watchdog_min_hz=2"
 
 
 def _home_error_m(emu, cfg) -> float:
@@ -39,17 +42,19 @@ def _check(emu, capsys, *sets: str) -> tuple[int, dict, str]:
 
 @pytest.mark.parametrize("mode", ["saturated", "healthy"])
 def test_check_probe_presses_the_phantom_and_judges_the_cell(mode, capsys):
-    cfg = make_config(FAST, f"twin.loadcell.mode={mode}")
+    sets = (FAST, LOADED, f"twin.loadcell.mode={mode}")
+    cfg = make_config(*sets)
     with bench(cfg, "palpation", 0, probe="loadcell") as emu:
-        code, v, err = _check(emu, capsys, FAST, f"twin.loadcell.mode={mode}")
+        code, v, err = _check(emu, capsys, *sets)
         back = _home_error_m(emu, cfg)
         truth = emu.call("truth")
     print(f"\n{mode}: exit {code}: {v['status']}: {v['reason']}\n  press {v['press_n']:.2f} N, counts "
           f"{v['observed_delta_counts']:+.0f} of {v['expected_delta_counts']:+.0f}, back at home within "
           f"{back * 1e3:.2f} mm")
     assert "pressed after" in err and "back to the start pose" in err, err
-    # the wrist felt the press (compression along the cell's axis reads negative), within the stop's overshoot
-    assert -13.0 < v["press_n"] <= -cfg.run.probe_press_force_n
+    # the wrist felt the press (compression along the cell's axis reads negative); the stop's overshoot is ~1 N
+    # (0.4 mm at 2 cm/s) on an idle host, a 0.1 s scheduling gap on a loaded one adds 2 mm (6 N)
+    assert -20.0 < v["press_n"] <= -cfg.run.probe_press_force_n
     assert v["expected_delta_counts"] == pytest.approx(v["press_n"] / cfg.devices.loadcell_gain_n_per_count)
     assert back < 1e-3 and float(np.linalg.norm(truth["probe_contact_force_base"])) == 0.0   # off the phantom
     if mode == "saturated":
@@ -65,7 +70,7 @@ def test_check_probe_presses_the_phantom_and_judges_the_cell(mode, capsys):
 def test_run_refuses_to_arm_with_the_saturated_cell(tmp_path):
     """run.probe_check = refuse (the default): the start-up press finds the cell stuck, the run ends with exit 1
     before the rebias, nothing armed, the robot back at home; with 'warn' it says so and arms."""
-    cfg = make_config(FAST)
+    cfg = make_config(FAST, LOADED)
     assert cfg.run.probe_check == "refuse" and cfg.twin.loadcell.mode == "saturated"
     with bench(cfg, "palpation", 0, probe="loadcell") as emu:
         s = session(cfg, emu, tmp_path / "refuse", seconds=1.0)
@@ -79,7 +84,7 @@ def test_run_refuses_to_arm_with_the_saturated_cell(tmp_path):
     assert not any(m.startswith("rebias") for m in s.messages)   # refused before the rebias
     assert back < 1e-3
 
-    cfg = make_config(FAST, "run.probe_check=warn")
+    cfg = make_config(FAST, LOADED, "run.probe_check=warn")
     with bench(cfg, "palpation", 0, probe="loadcell") as emu:
         s = session(cfg, emu, tmp_path / "warn", seconds=1.0)
         code = s.run()
@@ -90,7 +95,7 @@ def test_run_refuses_to_arm_with_the_saturated_cell(tmp_path):
 
 
 def test_run_arms_with_a_healthy_cell(tmp_path):
-    cfg = make_config(FAST, "twin.loadcell.mode=healthy")
+    cfg = make_config(FAST, LOADED, "twin.loadcell.mode=healthy")
     with bench(cfg, "palpation", 0, probe="loadcell") as emu:
         s = session(cfg, emu, tmp_path / "run", seconds=1.0)
         code = s.run()
