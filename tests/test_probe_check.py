@@ -176,8 +176,8 @@ def test_observe_takes_hands_off_from_where_the_force_acts(where, expect_report)
 class _Bench:
     """A robot over a sprung surface and its two sensors, synthetic: the TCP moves at the commanded speed on the
     bench's own clock, which each robot_state() advances by one control period (so the result does not depend on
-    the host's load), the surface ``gap_m`` below the start pushes back with ``k_n_per_m`` times the indentation, the wrist
-    reads that force in its own frame (plus the tool's constant weight) and the cell reads it along its axis
+    the host's load), the surface ``gap_m`` below the start pushes back with ``k_n_per_m`` times the indentation,
+    the wrist reads that force in its own frame (plus the tool's constant weight) and the cell reads it along its axis
     through the calibration (``stuck``: a constant count near the top of the ADC)."""
 
     def __init__(self, gap_m: float, k_n_per_m: float = 3000.0, stuck: bool = False) -> None:

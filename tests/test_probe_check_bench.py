@@ -14,10 +14,10 @@ import json
 
 import numpy as np
 import pytest
-from test_run_helpers import bench, make_config, session
 
 from powersteer.cli import main
 from powersteer.hardware import EXIT_STARTUP
+from test_run_helpers import bench, make_config, session
 
 FAST = "run.probe_press_speed_mps=0.02"
 LOADED = "devices.ur_watchdog_min_hz=2"

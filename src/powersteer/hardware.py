@@ -69,6 +69,7 @@ from powersteer.core.types import FAULT_REASONS, Reason
 from powersteer.devices.errors import DeviceError
 from powersteer.devices.ur import RobotConnectionLost
 from powersteer.loop import CollectorFreeze, ControlLoop
+from powersteer.probe_check import ProbeCheckRefused, ProbeFollowMonitor, startup_probe_check  # issue 18
 
 __all__ = ["HardwareWorld", "RunSession", "RunError", "EXIT_OK", "EXIT_STARTUP", "EXIT_USAGE", "EXIT_FAULT",
            "EXIT_INTERRUPTED", "default_wrist_spec", "percentiles", "OPERATOR_KEYS", "parse_operator_line",
@@ -624,8 +625,6 @@ class RunSession:
         # -- issue 18 (powersteer.probe_check): a load cell is pressed against the wrist before the rebias; the
         # in-run cross-check is fed by _tick
         if self.controller.probe_sensor == "loadcell" and self.probe is not None:
-            from powersteer.probe_check import ProbeCheckRefused, ProbeFollowMonitor, startup_probe_check
-
             self._probe_follow = ProbeFollowMonitor.from_config(cfg)
             try:
                 startup_probe_check(cfg, self.robot, self.wrist, self.probe, say=self.say,

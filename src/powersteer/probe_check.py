@@ -25,7 +25,8 @@ along the probe axis.
   else the wrist wrench acting at the probe tip (moment about the TCP below ``safety.probe_follow_tip_moment_nm``).
 
 Everything here is world-agnostic: plain numbers, readers with ``poll()``, and a robot with ``robot_state()``,
-``speedl``, ``speed_stop`` and ``movel`` (:class:`~powersteer.devices.ur.URRobot`).
+``speedl``, ``speed_stop`` and ``movel`` (:class:`~powersteer.devices.ur.URRobot`). Import this module before the
+robot connects: once its watchdog runs, a first import inside the press (0.5 s on a loaded host) stops it.
 """
 
 from __future__ import annotations
@@ -41,7 +42,9 @@ import numpy as np
 from powersteer.config import Config
 from powersteer.core.frames import SensorMount, pose_to_matrix, rotvec_to_matrix
 from powersteer.core.types import ProbeSample
+from powersteer.devices.errors import DeviceError
 from powersteer.devices.loadcell import LoadCellHealth, LoadCellVerdict
+from powersteer.loop import CollectorFreeze
 
 __all__ = ["PressCheck", "PressVerdict", "ProbeFollowMonitor", "axial_projector", "robot_press", "operator_press",
            "startup_probe_check", "ProbeCheckRefused"]
@@ -252,11 +255,10 @@ def robot_press(cfg: Config, robot: Any, wrist: Any, probe: Any, *, say: Callabl
                 check_stop: Callable[[], None] = lambda: None, judge: PressCheck | None = None) -> PressVerdict:
     """The press by the robot (see the module docstring). Starts where the robot is (the probe pointing at the
     surface), returns there with moveL at ``run.home_speed_mps``. A ``speedl`` every ``control.period_s`` (as
-    the run's loop) keeps the robot's watchdog fed. The descent stops when the wrist's change along the probe axis reaches
-    ``run.probe_press_force_n``, or its norm 1.5 times that (a knock from the side), or after
+    the run's loop) keeps the robot's watchdog fed. The descent stops when the wrist's change along the probe
+    axis reaches ``run.probe_press_force_n``, or its norm 1.5 times that (a knock from the side), or after
     ``run.probe_press_travel_m``."""
-    r, period = cfg.run, cfg.control.period_s   # the loop's rate: the emulated controller's watchdog runs on
-    # its own (sim) clock, which catches up in bursts on a loaded host; frequent commands keep it fed
+    r, period = cfg.run, cfg.control.period_s
     judge = judge or PressCheck.from_config(cfg, timeout_s=math.inf)
     project = axial_projector(cfg)
     st = robot.robot_state()
@@ -271,8 +273,6 @@ def robot_press(cfg: Config, robot: Any, wrist: Any, probe: Any, *, say: Callabl
         f"{r.probe_press_speed_mps * 1e3:g} mm/s, until the wrist feels {r.probe_press_force_n:g} N, at most "
         f"{r.probe_press_travel_m * 1e2:g} cm down)")
     moved = False
-    from powersteer.loop import CollectorFreeze
-
     collector = CollectorFreeze()   # a full collection can outlast the robot's 0.1 s RTDE watchdog (see there)
     collector.freeze()
     try:
@@ -314,8 +314,6 @@ def robot_press(cfg: Config, robot: Any, wrist: Any, probe: Any, *, say: Callabl
             time.sleep(max(0.0, t_next - time.monotonic()))
     except BaseException as exc:
         # stop where it is (in contact the press stays at most the press force); back up unless the robot failed
-        from powersteer.devices.errors import DeviceError
-
         try:
             robot.speed_stop(cfg.safety.stop_decel_mps2)
             if moved and not isinstance(exc, DeviceError):

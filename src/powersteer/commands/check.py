@@ -68,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_INTERRUPTED
     if args.json:
         print(json.dumps({"probe": spec, "wrist": wrist_spec, "robot": host, **verdict.as_dict()}), flush=True)
-    _say(("ok: " if verdict.status == "ok" else f"{verdict.status.upper()}: ") + verdict.reason)
+    label = {"ok": "ok: ", "stuck": "STUCK: ", "unusable": "UNUSABLE: "}.get(verdict.status, "")
+    _say(label + verdict.reason)
     if verdict.status == "ok":
         return EXIT_OK
     return EXIT_NOT_JUDGED if verdict.status == "no_press" else EXIT_UNUSABLE
