@@ -9,7 +9,8 @@ import sys
 from powersteer.config import ConfigError
 
 #: Subcommand modules; each defines ``register(subparsers)`` which adds its parser and sets ``func``.
-COMMANDS = ("config_cmd", "demo", "sim", "run", "emulate", "calibrate", "collect", "bench", "tune", "figures", "faults", "check")
+COMMANDS = ("config_cmd", "demo", "sim", "run", "emulate", "calibrate", "collect", "bench", "tune", "figures", "faults",
+            "check")
 
 
 def add_config_args(p: argparse.ArgumentParser) -> None:
