@@ -9,7 +9,8 @@ clock: :mod:`powersteer.session.wallclock`). Its start-up (:meth:`RunSession._st
 2. the sensors: their devices present, first sample within ``run.first_sample_timeout_s``, measured rate within
    ``run.rate_tolerance`` of ``sensors.*_rate_hz``;
 3. the log; the robot: ur_rtde connect, robot mode RUNNING and safety mode NORMAL;
-4. the home move to ``robot.home_tcp_pose`` once the operator confirmed (``confirm``), not in a dry run;
+4. the home move to ``robot.home_tcp_pose`` once the operator confirmed (``confirm``), not in a dry run; a load-cell
+   probe's press check (:func:`powersteer.probe_check.startup_probe_check`, ``run.probe_check``);
 5. the rebias there, hands off (the Robotiq's own zero first, ``run.robotiq_zero``, SPEC §3.1), then arm.
 
 Every failure is a :class:`RunError` naming the device, the address and the fix. ``dry_run``: everything but
@@ -18,7 +19,6 @@ motion: no home move, every speedL goes out as a zero twist (the would-be comman
 
 from __future__ import annotations
 
-import math
 import os
 import time
 from collections.abc import Callable
@@ -28,6 +28,8 @@ import numpy as np
 
 from powersteer.config import Config, ConfigError, dump_toml
 from powersteer.devices.errors import DeviceError
+from powersteer.devices.world import HardwareWorld
+from powersteer.probe_check import ProbeCheckRefused, startup_probe_check  # at load: the robot's watchdog runs later
 from powersteer.session import build_controller
 from powersteer.session.messages import Names, sentence
 from powersteer.session.rebias import fmt_vec
@@ -45,58 +47,10 @@ from powersteer.session.wallclock import (
 __all__ = ["HardwareWorld", "RunSession", "RunError", "EXIT_OK", "EXIT_STARTUP", "EXIT_USAGE", "EXIT_FAULT",
            "EXIT_INTERRUPTED", "default_wrist_spec"]
 
-_ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-
-
 def default_wrist_spec(robot_host: str, cfg: Config) -> str:
     """The Robotiq stream through the UR controller: ``robotiq-tcp:<robot host>:<devices.robotiq_stream_port>``."""
     host = f"[{robot_host}]" if ":" in robot_host else robot_host
     return f"robotiq-tcp:{host}:{cfg.devices.robotiq_stream_port}"
-
-
-class HardwareWorld:
-    """The loop's :class:`~powersteer.loop.World` over a robot driver and sensor readers: ``robot`` needs
-    ``robot_state()``, ``speedl(twist, accel)``, ``speed_stop(decel)`` (a :class:`~powersteer.devices.ur.URRobot`);
-    ``wrist``/``probe`` are started readers (``probe`` may be None).
-    :attr:`t_sent` is the ``time.monotonic()`` just after the newest command returned and :attr:`sent` counts
-    the commands of the current cycle (reset by :meth:`begin_cycle`). The clock (:meth:`now`) is ``time.monotonic``.
-    """
-
-    def __init__(self, robot: Any, wrist: Any, probe: Any | None = None, *, dry_run: bool = False) -> None:
-        self.robot = robot
-        self.wrist = wrist
-        self.probe = probe
-        self.dry_run = bool(dry_run)
-        self.t_sent = math.nan
-        self.sent = 0
-        self.commands_sent = 0
-
-    now = staticmethod(time.monotonic)
-
-    def begin_cycle(self) -> None:
-        self.sent = 0
-
-    def robot_state(self) -> Any:
-        return self.robot.robot_state()
-
-    def poll_wrist(self) -> list:
-        return self.wrist.poll()
-
-    def poll_probe(self) -> list:
-        return self.probe.poll() if self.probe is not None else []
-
-    def speedl(self, twist_base: Any, accel: float) -> None:
-        self.robot.speedl(_ZERO6 if self.dry_run else twist_base, accel)
-        self._sent()
-
-    def speed_stop(self, decel: float) -> None:
-        self.robot.speed_stop(decel)
-        self._sent()
-
-    def _sent(self) -> None:
-        self.t_sent = time.monotonic()
-        self.sent += 1
-        self.commands_sent += 1
 
 
 class RunSession(WallClockRun):
@@ -183,8 +137,17 @@ class RunSession(WallClockRun):
             world = self.wrap_world(world, self)
         self._make_session(world, Names(self.host, self.wrist_spec, self.probe_spec), self._reader_errors,
                            probe_present=self.probe is not None)
-        # -- 4. home
+        # -- 4. home; a load cell is pressed on the surface below, the wrist as the reference (powersteer.probe_check)
         self._home(st)
+        if self.controller.probe_sensor == "loadcell" and self.probe is not None:
+            try:
+                startup_probe_check(cfg, self.robot, self.wrist, self.probe, say=self.say, check_stop=self._check_stop,
+                                    event=lambda text: self.loop.event(time.monotonic(), text), dry_run=self.dry_run,
+                                    confirm=None if self.yes else self._ask)
+            except ProbeCheckRefused as exc:
+                raise RunError(str(exc)) from None
+            except DeviceError as exc:
+                raise RunError(f"probe check: {exc}", EXIT_FAULT) from None
         # -- 5. rebias (the Robotiq's own zero, then the controller's average, hands off), arm
         self._rebias_and_arm(self._robotiq_zero if cfg.run.robotiq_zero else None)
 

@@ -256,6 +256,27 @@ class SafetyParams(Section):
         "(1 count ~ 0.05 N, devices.loadcell_gain_n_per_count) repeats the same count in air and at a steady "
         "press by nature; its pinned-output check (devices.loadcell_pinned_samples) stands in for it",
     )
+    probe_follow_contact_n: float = F(
+        5.0, "in-run load-cell cross-check (powersteer.probe_check.ProbeFollowMonitor): judged only while hands off "
+        "and the wrist feels at least this force along the probe axis (a contact: above the wrist noise, 0.33 N "
+        "sigma, twin.wrist.noise_std, and the compensation gate contact.gate_high_n; assumed)", gt=0.0,
+    )
+    probe_follow_ratio: float = F(
+        0.3, "in-run load-cell cross-check: the probe sensor must show at least this fraction of the wrist's axial "
+        "force (a healthy cell shows ~1; a stuck one ~0; room for the 50 Hz cell lagging the wrist; assumed)",
+        gt=0.0, lt=1.0,
+    )
+    probe_follow_s: float = F(
+        0.2, "in-run load-cell cross-check: reported when the probe has not followed the wrist for this long "
+        "without a break (10 samples of a 50 Hz cell; assumed)", gt=0.0,
+    )
+    probe_follow_tip_moment_nm: float = F(
+        0.15, "in-run load-cell cross-check without a hand-presence signal (Controller.hands_off is None): hands "
+        "off is taken as the wrist wrench acting at the probe tip, its moment about the TCP below this. A hand at "
+        "the grip point (frames.grip_point_tcp_m, 3 cm off the axis) pushing 5 N along the axis makes 0.15 N·m; "
+        "the wrist's torque noise is 0.03 N·m per axis (twin.wrist.noise_std): 0.15 is ~3 sigma of the norm "
+        "(assumed)", gt=0.0,
+    )
     jump_step_n: float = F(
         3.0, "sensor jump test (bias jump, wrist/probe disagreement): a change of the residual r = wrist force "
         "(zeroed, gravity-compensated) - probe force, base frame, between two wrist samples larger than this is a "

@@ -284,3 +284,36 @@ class RunParams(Section):
         0.1, "phase lock: fraction of the phase error corrected per wrist sample (a slow first-order loop; "
         "assumed)", gt=0.0, le=1.0,
     )
+    probe_check: Literal["refuse", "warn", "off"] = F(
+        "refuse", "start-up press check of a load-cell probe (issue 18; powersteer.probe_check): the robot presses "
+        "the probe on the surface below home (hands off) with the wrist sensor as the reference; a cell that does "
+        "not respond (stuck: the seed's saturated cell moved one ADC bit, SPEC §2) blinds the contact "
+        "compensation, the contact fixture and safety.probe_force_limit_n, so the run refuses to arm ('warn': it "
+        "says so and arms; 'off': no press)",
+    )
+    probe_press_force_n: float = F(
+        10.0, "press check: the guarded press stops when the wrist feels this force along the probe axis (the "
+        "palpation force, twin.scenario.palpation_force_n; 200 counts of a healthy cell, "
+        "devices.loadcell_gain_n_per_count)", gt=0.0, le=40.0,
+    )
+    probe_press_speed_mps: float = F(
+        0.01, "press check: descent speed along the probe axis; at 1 cm/s a 20 ms sensing-and-stop delay adds "
+        "0.2 mm, 0.6 N on a 3000 N/m phantom (twin.phantom.stiffness_n_per_m; press on a phantom or foam, not a "
+        "hard table; assumed)", gt=0.0, le=0.05,
+    )
+    probe_press_travel_m: float = F(
+        0.12, "press check: the probe descends at most this far; nothing felt by then is 'no press' (home is "
+        "10 cm above the phantom surface, twin.phantom.surface_z_m; assumed)", gt=0.0, le=0.5,
+    )
+    probe_press_baseline_s: float = F(
+        0.5, "press check: hands-off readings averaged before the press (25 samples of a 50 Hz cell; assumed)",
+        gt=0.0,
+    )
+    probe_press_hold_s: float = F(
+        0.5, "press check: readings under the press compared with the baseline "
+        "(LoadCellHealth.check_response; 25 samples of a 50 Hz cell; assumed)", gt=0.0,
+    )
+    probe_press_timeout_s: float = F(
+        20.0, "press check by hand (powersteer check probe without --robot): wait this long for the operator's "
+        "press (assumed)", gt=0.0,
+    )

@@ -30,6 +30,7 @@ from powersteer.config import Config
 from powersteer.core.controller import Controller
 from powersteer.core.types import FAULT_REASONS, Command, Reason
 from powersteer.loop import ControlLoop
+from powersteer.probe_check import ProbeFollowMonitor
 from powersteer.session.messages import FaultAnnouncer, Names, fmt_faults
 from powersteer.session.rebias import InRunRebias, RebiasInput, rebias_timeout_s, tilt_from_home
 
@@ -136,6 +137,9 @@ class Session:
         self.requests = requests if requests is not None else Requests()
         self.t_armed: float | None = None
         self.healthy_note = False
+        #: a load cell's in-run cross-check against the wrist while hands off in contact (safety.probe_follow_*)
+        self.probe_follow = ProbeFollowMonitor.from_config(cfg) \
+            if probe_present and controller.probe_sensor == "loadcell" else None
 
     @property
     def active(self) -> frozenset[Reason]:
@@ -192,6 +196,11 @@ class Session:
             self.say(req.notes.popleft())
         if self.t_armed is None:
             return
+        if self.probe_follow is not None:
+            note = self.probe_follow.observe(t, ctl, loop.state, loop.wrist)
+            if note is not None:
+                loop.event(t, note)
+                self.say(note)
         requested = req.take("rebias")
         if requested or self.rebias.busy:
             self._step_rebias(t, cmd, faults, requested)
