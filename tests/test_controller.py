@@ -299,5 +299,6 @@ def test_controller_takes_the_core_params_bundle():
     assert ctl.params is params and ctl.period_s == 1.0 / 125.0
     assert ctl._refit_external is True and ctl._refit_hands_off_n == 2.5
     assert type(ctl.law).__name__ == "SigmoidLaw"
-    # the root is accepted through the same method (one bundle either way)
-    assert Controller(cfg).params == params
+    # the root is refused, with the fix named
+    with pytest.raises(TypeError, match=r"cfg\.controller_params\(\)"):
+        Controller(cfg)

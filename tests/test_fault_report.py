@@ -98,7 +98,7 @@ def _faults_cli(monkeypatch, tmp_path, *argv):
     row["violations"] = acceptance(row, CFG)
     seen = {}
 
-    def fake_matrix(cfg, out_dir, *, quick=False, emulated=True, progress=None):
+    def fake_matrix(cfg, out_dir, *, quick=False, progress=None, run_emulated=None):
         seen["out_dir"], seen["quick"] = out_dir, quick
         return [dict(row)]
 

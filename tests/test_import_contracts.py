@@ -79,9 +79,10 @@ def test_a_stale_ignore_entry_is_an_error(tmp_path):
     src = _tree_with(tmp_path, "powersteer.core.vectors", "")
     pyproject = tmp_path / "pyproject.toml"
     text = pyproject.read_text()
-    entry = '  "powersteer.hardware -> powersteer.sim",\n'
-    assert entry in text
-    pyproject.write_text(text.replace(entry, entry + '  "powersteer.loop -> powersteer.twin",\n', 1))
+    layers_end = '  "powersteer.core | powersteer.protocols",\n]\n'
+    assert layers_end in text and "\nignored_imports" not in text  # the contracts hold without exceptions
+    pyproject.write_text(text.replace(
+        layers_end, layers_end + 'ignored_imports = [\n  "powersteer.loop -> powersteer.twin",\n]\n', 1))
     r = _lint(src, tmp_path)
     assert r.returncode != 0
     assert "powersteer.loop -> powersteer.twin" in r.stdout + r.stderr

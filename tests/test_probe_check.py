@@ -145,7 +145,7 @@ def test_observe_takes_hands_off_from_where_the_force_acts(where, expect_report)
     """Without a hand-presence signal, hands off = the wrist wrench acts at the probe tip: a contact at the TCP
     with a stuck cell is reported; the same 8 N pushed by a hand at the grip point (3 cm off the axis: 0.24 N·m
     about the TCP) is not judged."""
-    ctl = Controller(CFG, probe_sensor="loadcell")
+    ctl = Controller(CFG.controller_params(), probe_sensor="loadcell")
     assert ctl.hands_off is None
     m = ProbeFollowMonitor.from_config(CFG)
     point = (0.0, 0.0, 0.0) if where == "tip" else CFG.frames.grip_point_tcp_m
@@ -162,7 +162,7 @@ def test_observe_takes_hands_off_from_where_the_force_acts(where, expect_report)
     if expect_report:
         assert msgs[0] == pytest.approx(CFG.safety.probe_follow_s, abs=1.5 / WRIST_HZ)
     # a healthy cell: the probe shows the contact -> never reported
-    ctl2 = Controller(CFG, probe_sensor="loadcell")
+    ctl2 = Controller(CFG.controller_params(), probe_sensor="loadcell")
     m2 = ProbeFollowMonitor.from_config(CFG)
     for k in range(50):
         t = k / WRIST_HZ

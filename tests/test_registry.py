@@ -126,3 +126,60 @@ def test_toy_law_is_gone_after_cleanup():
     assert "toy" not in registry.names("law")
     with pytest.raises(ConfigError, match="toy"):
         load_config(overrides=["law.kind=toy"])
+
+
+LAW_FILE = '''"""A law in its own file: v = gain * F on the linear axes."""
+
+from powersteer.core.laws.base import AdmittanceLaw
+from powersteer.core.registry import register
+from powersteer.core.schema import F, Section
+
+
+class FileLawParams(Section):
+    gain_mps_per_n: float = F(0.01, "test: a plain proportional law", gt=0.0)
+
+
+class FileLaw(AdmittanceLaw):
+    def __init__(self, gain, angular_enabled):
+        self.gain = gain
+        self.angular_enabled = angular_enabled
+
+    def twist_list(self, w, dt):
+        return [self.gain * w[0], self.gain * w[1], self.gain * w[2], 0.0, 0.0, 0.0]
+
+
+register("law", "file_law", FileLawParams, lambda p, angular: FileLaw(p.gain_mps_per_n, angular), source="test")
+'''
+
+PROBE = '''
+from powersteer.analysis import bench
+from powersteer.config import dump_toml, load_config
+from powersteer.core.laws import make_law
+
+cfg = load_config(overrides=["law.kind=file_law", "law.file_law.gain_mps_per_n=0.02"])
+law = make_law(cfg.law)
+print([float(v) for v in law([5.0, -1.0, 2.0, 0.0, 0.0, 0.0], 0.002)[:3]])
+print("file_law" in bench.LAWS, "[law.file_law]" in dump_toml(cfg))
+'''
+
+
+def test_a_law_is_one_file_in_core_laws(tmp_path):
+    """A copy of the package with one more file in core/laws/: its law is a valid kind with its own TOML
+    section, builds with the configured gain and is on the bench's list; nothing else was edited."""
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import powersteer
+
+    src = tmp_path / "src"
+    shutil.copytree(Path(powersteer.__file__).parent, src / "powersteer",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    (src / "powersteer" / "core" / "laws" / "file_law.py").write_text(LAW_FILE)
+    out = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, timeout=120,
+                         env={**__import__("os").environ, "PYTHONPATH": str(src)}, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.strip().splitlines()
+    assert [float(x) for x in lines[0].strip("[]").split(",")] == pytest.approx([0.1, -0.02, 0.04], abs=1e-12)
+    assert lines[1] == "True True"

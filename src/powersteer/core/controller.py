@@ -75,14 +75,15 @@ class Controller:
 
     def __init__(self, params: ControllerParams, gravity_model: gravity_mod.GravityModel | None = None,
                  probe_sensor: str = "variense") -> None:
-        """``params``: the core's sections (``Config.controller_params()``; a root configuration is taken
-        through that method too). ``probe_sensor``: ``"variense"`` (3 axes, mounted as ``frames.probe_zyx_rad``)
-        or ``"loadcell"`` (one axis along its own z, mounted as ``frames.loadcell_zyx_rad``; no frozen-stream
-        check unless ``safety.frozen_check_loadcell``)."""
+        """``params``: the core's sections (``Config.controller_params()``; the root configuration is refused:
+        the controller sees no twin physics, run or device settings). ``probe_sensor``: ``"variense"`` (3 axes,
+        mounted as ``frames.probe_zyx_rad``) or ``"loadcell"`` (one axis along its own z, mounted as
+        ``frames.loadcell_zyx_rad``; no frozen-stream check unless ``safety.frozen_check_loadcell``)."""
         if probe_sensor not in PROBE_SENSORS:
             raise ValueError(f"controller: probe_sensor {probe_sensor!r} must be one of {', '.join(PROBE_SENSORS)}")
         if not isinstance(params, ControllerParams):
-            params = params.controller_params()
+            raise TypeError(f"Controller takes the core's ControllerParams, got {type(params).__name__}: pass "
+                            "cfg.controller_params() (or build it with powersteer.session.build_controller)")
         self.params = cfg = params
         self.period_s = cfg.control.period_s
         home = cfg.robot.home_tcp_pose

@@ -25,7 +25,9 @@ A block registered after the configuration schema was built (a plug-in, a test's
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
+import pkgutil
+import sys
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,7 +35,8 @@ from pydantic_core import PydanticCustomError
 
 from powersteer.core.schema import F, Section
 
-__all__ = ["Entry", "KINDS", "register", "unregister", "names", "get", "check_name", "section_fields", "params_of"]
+__all__ = ["Entry", "KINDS", "register", "unregister", "names", "get", "check_name", "section_fields", "params_of",
+           "load_package"]
 
 #: the registry kinds and what each registers
 KINDS = {"law": "admittance law", "filter": "force filter", "fixture": "virtual fixture"}
@@ -120,3 +123,17 @@ def params_of(parent: Section, entry: Entry) -> Section | None:
         return None
     own = getattr(parent, entry.name, None)
     return own if isinstance(own, entry.params_cls) else entry.params_cls()
+
+
+def load_package(package: str, path: Iterable[str]) -> list[str]:
+    """Import every module of ``package`` (its ``__path__``) not imported yet, in name order, so that a block's
+    module registers itself by being there: adding a law or a filter is one file in ``core/laws/`` or
+    ``core/filters/``. Modules whose name starts with ``_`` are left alone. Returns the modules imported."""
+    loaded = []
+    for m in sorted(pkgutil.iter_modules(list(path)), key=lambda m: m.name):
+        name = f"{package}.{m.name}"
+        if m.name.startswith("_") or name in sys.modules:
+            continue
+        importlib.import_module(name)
+        loaded.append(name)
+    return loaded

@@ -6,7 +6,8 @@ same streaming code over a recorded signal; ``make_filter`` builds one from the 
 
 Adding a filter: one module here with its parameter class (if it has parameters), the filter (a
 :class:`StreamFilter`), a ``build(filter_params, channel, sensor_rate_hz)`` and ``register("filter", name,
-params_cls, build)``, imported below.
+params_cls, build)``; the package imports every module of its folder
+(:func:`powersteer.core.registry.load_package`).
 """
 
 # isort: off
@@ -18,6 +19,10 @@ from powersteer.core.filters import one_euro  # noqa: F401 - "one_euro"
 from powersteer.core.filters import butter_kalman  # noqa: F401 - "butter_kalman"
 from powersteer.core.filters import scheduled  # noqa: F401 - "scheduled"
 # isort: on
+from powersteer.core import registry as _registry
+
+# any other filter module in this folder registers itself by being there (name order, after the built-ins)
+_registry.load_package(__name__, __path__)
 from powersteer.core.filters.base import StreamFilter, check_measurement, check_period, run_batch
 from powersteer.core.filters.butterworth import ButterworthFilter, ButterworthParams, butterworth_sos
 from powersteer.core.filters.factory import CHANNELS, KINDS, FilterParams, make_filter, white_noise_gain

@@ -30,7 +30,8 @@ With ``angular_enabled = False`` the angular half of the twist is always zero.
 
 Adding a law: one file here defining its parameter class (``*Params``, with ``F(default, source, **bounds)``),
 the law (an :class:`AdmittanceLaw`), a ``build(params, angular_enabled)`` and
-``register("law", name, params_cls, build)``, imported below; ``[law.<name>]`` and ``law.kind = "<name>"`` then
+``register("law", name, params_cls, build)``; the package imports every module of its folder
+(:func:`powersteer.core.registry.load_package`), so ``[law.<name>]`` and ``law.kind = "<name>"`` then
 exist, and the bench and the command line list it.
 """
 
@@ -46,6 +47,8 @@ from powersteer.core.laws import deadband  # noqa: F401
 from powersteer.core.laws import sigmoid  # noqa: F401
 from powersteer.core.laws import mass_damper  # noqa: F401
 # isort: on
+# any other law module in this folder registers itself by being there (name order, after the built-ins)
+registry.load_package(__name__, __path__)
 from powersteer.core.laws.base import AdmittanceLaw
 from powersteer.core.laws.deadband import DeadbandLaw, DeadbandParams
 from powersteer.core.laws.mass_damper import MassDamperLaw, MassDamperParams
