@@ -187,5 +187,5 @@ def test_bad_constructor_arguments():
         RobotiqTcpReader("127.0.0.1", 70000)
     with pytest.raises(ValueError, match="host"):
         RobotiqTcpReader("")
-    with pytest.raises(ValueError, match="DevicesConfig"):
+    with pytest.raises(ValueError, match="DevicesParams"):
         RobotiqTcpReader("127.0.0.1", devices=Config())

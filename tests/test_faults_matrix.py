@@ -98,10 +98,15 @@ def test_emulated_wire_faults(tmp_path):
     assert {("wrist", "garbage"), ("probe", "garbage"), ("wrist", "nan")} <= set(by), sorted(by)
     for r in rows:
         assert acceptance(r, CFG) == [], (r["case"], acceptance(r, CFG))
-    # garbage: every byte discarded, no bad frame, no fault (the decoders resynchronise)
-    for tg in ("wrist", "probe"):
-        g = by[(tg, "garbage")]
-        assert (g["bytes_discarded"], g["bad_frames"], g["detected_as"]) == (200, 0, None)
+    # garbage: every byte discarded, no fault (the decoders resynchronise). The Robotiq loses no frame; the
+    # Variense delivers a frame only once the next frame's header follows it (a frame a cut could have spliced is
+    # never delivered), so the one good frame the burst follows is discarded with it, as a bad frame
+    from powersteer.protocols.variense import PUBLIC_SIZE
+
+    g = by[("wrist", "garbage")]
+    assert (g["bytes_discarded"], g["bad_frames"], g["detected_as"]) == (200, 0, None)
+    g = by[("probe", "garbage")]
+    assert (g["bytes_discarded"], g["bad_frames"], g["detected_as"]) == (200 + PUBLIC_SIZE, 1, None)
     n = by[("wrist", "nan")]
     assert n["detected_as"] and "nan_input" in n["detected_as"] and n["cycles_to_zero"] <= 3
     if ("wrist", "disconnect") in by:

@@ -95,7 +95,7 @@ def _confirm(question: str, yes: bool) -> None:
 
 def _check(cfg: Any, wrist_spec: str, probe_spec: str, host: str | None, yes: bool) -> Any:
     from powersteer.devices.errors import DeviceError
-    from powersteer.devices.reader import open_probe, open_wrist
+    from powersteer.devices.factory import open_probe, open_wrist
     from powersteer.probe_check import operator_press, robot_press
 
     try:

@@ -127,7 +127,7 @@ class SensorReader(Generic[S]):
             devices = DevicesParams()
         if not isinstance(devices, DevicesParams):
             raise ValueError(
-                f"{self.kind}: devices must be a powersteer.config.DevicesParams (cfg.devices), "
+                f"{self.kind}: devices must be a powersteer.devices.params.DevicesParams (cfg.devices), "
                 f"got {type(devices).__name__}"
             )
         self.address = address
