@@ -105,7 +105,7 @@ def run_emulated_cases(cfg: Config, out_dir: str | Path, run_session: Any, *, qu
         t_next = onsets[i + 1][0] if i + 1 < len(onsets) else math.inf
         row = figures(log, cfg, t_on, target, name, t_end=t_next)
         row["log_complete"] = bool(log.complete) and s.loop is not None and len(log[TOPIC_COMMAND]) == \
-            s.loop.stats.cycles
+            s.loop.stats.cycles + s.stop_commands   # every cycle's command, and the final speedStop's zero
         if "reader_after" in extra:
             a, b = extra["reader"], extra["reader_after"]
             row["bad_frames"] = b[0] - a[0]

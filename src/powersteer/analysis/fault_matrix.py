@@ -459,7 +459,9 @@ _UNDETECTABLE = {
     "degradation anyway (it disables contact compensation and the fixture)",
     "emulated/circles/robot/protective_stop": "not by the supervisor: the UR controller refused the next speedL and "
     "powersteer run ended at once (exit code 3, 'stop: ur: ... refused speedL ... PROTECTIVE_STOP' in the log), "
-    "so no command was recorded after the onset; the robot's own protective stop holds it",
+    "so the only command after the onset is the final speedStop (recorded as a zero command); the robot's own "
+    "protective stop holds it. When the robot state shows the stop before a speedL is refused, the supervisor "
+    "detects it (robot_fault) and the run's speedStop is the zero within the bound",
     "twin/palpation/probe/frozen": "the frozen-stream check judges only while the TCP moves faster than "
     "safety.frozen_min_speed_mps; pressing in, the probe's held value is what it read (no consequence here)",
 }

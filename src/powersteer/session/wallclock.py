@@ -31,6 +31,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from powersteer.config import Config
+from powersteer.core.types import Command, Reason
 from powersteer.devices.errors import DeviceError
 from powersteer.devices.ur import RobotConnectionLost
 from powersteer.loop import CollectorFreeze
@@ -163,6 +164,8 @@ class WallClockRun:
         self.timing = Timing()
         self.requests = Requests()
         self.session: Session | None = None
+        #: commands the log holds beyond the loop's cycles: the zero command of the final speedStop (0 or 1)
+        self.stop_commands = 0
         self.world: Any = None
         self.controller: Any = None
         self.loop: Any = None
@@ -433,15 +436,25 @@ class WallClockRun:
     # ------------------------------------------------------------------ shutdown and output
     def _shutdown(self) -> None:
         self._stop.set()
+        stopped = False
         if self.robot is not None:
             try:
                 self.robot.speed_stop(self.cfg.safety.stop_decel_mps2)
+                stopped = True
             except (DeviceError, ValueError):
                 pass
         if self.recorder is not None:
             try:
                 if self.loop is not None:
-                    self.loop.event(time.monotonic(), f"stop: {self.exit_reason or 'requested'}")
+                    t = time.monotonic()
+                    if stopped:  # the speedStop that went out is the run's last command: zero, as on the twin
+                        lp = self.loop
+                        self.recorder.command(t, Command([0.0] * 6, (Reason.NOT_ARMED,)),
+                                              lp.wrist.seq if lp.wrist is not None else None,
+                                              lp.probe.seq if lp.probe is not None else None)
+                        self.stop_commands = 1
+                    self.loop.event(t, f"stop: {self.exit_reason or 'requested'}"
+                                    + ("; speed_stop sent" if stopped else ""))
             finally:
                 self.recorder.close()
         self._close_devices()
