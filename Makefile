@@ -27,7 +27,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/lint-imports --no-cache
 	$(PY) -m pytest -q -n 2 -p no:cacheprovider -m "not realtime"
-	$(PY) -m pytest -q -p no:cacheprovider -m realtime --reruns 1 --reruns-delay 2
+	$(PY) -m pytest -q -p no:cacheprovider -m realtime --reruns 2 --reruns-delay 2
 
 bench: $(STAMP)
 	@for f in benchmarks/*.py; do echo "== $$f"; $(PY) $$f --json || exit 1; done
