@@ -36,7 +36,7 @@ from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped  # noqa: 
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
+from std_msgs.msg import Bool, Float64, String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from powersteer.config import Config  # noqa: E402
@@ -97,14 +97,15 @@ class Listener:
     """This process's node: every topic recorded as (receive time, message), the services' clients, a goal
     publisher."""
 
-    def __init__(self) -> None:
+    def __init__(self, topics: dict | None = None) -> None:
+        topics = TOPICS if topics is None else topics
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
         self.node = rclpy.create_node("ps_test_listener", context=self.ctx)
-        self.got: dict[str, list] = {t: [] for t in [*TOPICS, "/diagnostics", "messages"]}
+        self.got: dict[str, list] = {t: [] for t in [*topics, "/diagnostics", "messages"]}
         self.lock = threading.Lock()
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        for topic, (typ, _f, _r) in TOPICS.items():
+        for topic, (typ, _f, _r) in topics.items():
             self.node.create_subscription(typ, f"{NS}/{topic}", self._cb(topic), qos)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._cb("/diagnostics"), qos)
         self.node.create_subscription(String, f"{NS}/messages", self._cb("messages"), qos)
@@ -531,3 +532,101 @@ def test_the_services_act_within_50_ms(run):
     sel = np.flatnonzero((cmd.t > t_stop + PERIOD / 2) & (cmd.t < t_arm))
     assert len(sel) > 10 and all("not_armed" in cmd["reasons"][i] for i in sel)
     assert np.all(cmd["twist"][sel] == 0.0)
+
+
+# ---------------------------------------------------------------------------------------------- the breathing run
+#: the breathing patient with the contact-force hold (issue 13): the hold's phase and gate on ROS 2. The hand lets
+#: go ~6 s into the run's log; the gate's phase estimate needs two breaths (4 s each at 15/min), so 15 s of the
+#: scenario see its first estimate (~10 s) and at least one open gate (~12 s)
+BREATHING_S = 15.0
+BREATHING_TOPICS = {  # topic -> (type, frame id (none: std_msgs has no header), nominal rate Hz)
+    "command/twist": (TwistStamped, "base", CFG.ros.publish_rate_hz),
+    "breathing/phase": (Float64, None, CFG.ros.publish_rate_hz),
+    "breathing/gate": (Bool, None, CFG.ros.publish_rate_hz),
+}
+
+
+@pytest.fixture(scope="module")
+def breathing(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("ros_breathing")
+    out = tmp / "sim"
+    mp = pytest.MonkeyPatch()
+    for k, v in _ros_env(tmp).items():
+        mp.setenv(k, v)
+    L = Listener(BREATHING_TOPICS)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "powersteer.cli", "sim", "--scenario", "breathing-hold", "--realtime", "--ros",
+         "--ros-namespace", NS, "--seconds", f"{BREATHING_S:g}", "--set", "bias.samples=100",
+         "--set", "fixture.hold.mode=force", "--out", str(out), "--no-plots", "--json"],
+        env=_env(tmp), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        stdout, stderr = proc.communicate(timeout=120.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        time.sleep(0.2)
+        L.close()
+        mp.undo()
+    assert proc.returncode == 0, stderr[-3000:]
+    offsets = {v["clock_offset_ns"] for _t, v, _m in L.diag("loop")}
+    assert len(offsets) == 1, offsets
+    return {"listener": L, "log": read_log(out / "log.mcap"), "offset_ns": int(offsets.pop())}
+
+
+def _same(a: float, b: float) -> bool:
+    return a == b or (math.isnan(a) and math.isnan(b))
+
+
+def test_the_breathing_phase_and_gate_arrive_and_equal_the_log(breathing):
+    L, log = breathing["listener"], breathing["log"]
+    hold = log["/control/hold"]
+    every = int(round(CFG.control.rate_hz / CFG.ros.publish_rate_hz))
+    # the log's hold at the published cycles (the log has one /control/hold row per cycle: the cycles' times step
+    # by the period)
+    assert np.allclose(np.diff(hold.t), PERIOD, rtol=1e-6, atol=1e-9)
+    cmd = log[TOPIC_COMMAND]
+    i0 = int(np.argmin(np.abs(cmd.t - hold.t[0])))
+    assert abs(cmd.t[i0] - hold.t[0]) < 1e-9
+    # type and rate: as many phase and gate messages as command twists (published with each one), none lost
+    for topic, (typ, _frame, _rate) in BREATHING_TOPICS.items():
+        got = L.got[topic]
+        assert got and all(isinstance(m, typ) for _t, m in got), topic
+    twists = [(_t_log(breathing, m.header.stamp), tr) for tr, m in L.got["command/twist"]]
+    held = [(t, tr) for t, tr in twists if t >= hold.t[0] - 1e-9]
+    phases = [m.data for _t, m in L.got["breathing/phase"]]
+    gates = [m.data for _t, m in L.got["breathing/gate"]]
+    print(f"{len(held)} command twists from the hold's first cycle, {len(phases)} phases, {len(gates)} gates")
+    assert len(phases) == len(gates)
+    assert abs(len(phases) - len(held)) <= 2, (len(phases), len(held))
+    # the rate on the wall clock, against the command twist's (the twin's pace)
+    for topic in ("breathing/phase", "breathing/gate"):
+        tr = np.array([t for t, _m in L.got[topic]])
+        tw = np.array([t for _s, t in held])
+        r, r_ref = (len(tr) - 1) / (tr[-1] - tr[0]), (len(tw) - 1) / (tw[-1] - tw[0])
+        print(f"{topic}: {r:.2f} Hz received, command/twist {r_ref:.2f} Hz (nominal {CFG.ros.publish_rate_hz:g})")
+        assert abs(r / r_ref - 1.0) <= 0.05
+    # the values: the received sequence is the log's, at every n-th cycle from the first received one
+    ph_log = np.asarray(hold["phase"], float)
+    gate_log = np.asarray(hold["gate"], bool)
+    first = next(k for k, p in enumerate(phases) if math.isfinite(p))
+    n = len(phases) - first
+
+    def matches(j: int) -> bool:
+        idx = j + every * np.arange(n)
+        idx = idx[idx < len(ph_log)]
+        return len(idx) > n - 3 and all(_same(phases[first + k], float(ph_log[jj])) and
+                                        gates[first + k] == bool(gate_log[jj]) for k, jj in enumerate(idx))
+
+    # the first finite phase received is in the log; from there on, every received value is the log's every n-th
+    # cycle. The gate updates its phase every few cycles, so the alignment is known to within those cycles: the
+    # offsets that fit are neighbours
+    found = [int(j) for j in np.flatnonzero(ph_log == phases[first]) if matches(int(j))]
+    assert found and found[-1] - found[0] < every, found
+    assert all(math.isnan(p) for p in phases[:first])
+    # the breathing was estimated and the gate opened and closed again in the run
+    assert np.isfinite(ph_log).any() and any(gates) and not all(gates[first:])
+    # the diagnostics' hold status, stamped, with the phase and gate
+    hs = L.diag("hold")
+    assert hs and {"target_n", "force_n", "phase", "gate", "holding"} <= set(hs[-1][1])
+    assert any(v["gate"] == "True" for _t, v, _m in hs)

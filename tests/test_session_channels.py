@@ -186,3 +186,70 @@ def test_a_side_channel_that_cannot_start_stops_the_twin_run_with_its_message(tm
         run_twin(cfg, "circles", seconds=0.5, out_dir=tmp_path, plots=False, snapshot=False,
                  side_channels=[ok, bad])
     assert ok.closed == 1 and bad.closed == 0
+
+
+class _PreparedChannel(_Channel):
+    """A channel with a session-free ``prepare()``: it records when it ran, at which scheduling policy, and can
+    refuse."""
+
+    def __init__(self, refuse_prepare: str | None = None) -> None:
+        super().__init__()
+        self.refuse_prepare, self.prepared, self.started = refuse_prepare, 0, 0
+        self.policy: int | None = None
+
+    def prepare(self) -> None:
+        import os
+
+        from powersteer.session.channels import SideChannelError
+
+        self.policy = os.sched_getscheduler(0) if hasattr(os, "sched_getscheduler") else None
+        if self.refuse_prepare:
+            raise SideChannelError(self.refuse_prepare)
+        self.prepared += 1
+
+    def start(self, session) -> None:  # noqa: ANN001
+        self.started += 1
+        super().start(session)
+
+
+def _wallclock_run(tmp_path, channels):  # noqa: ANN001
+    """``powersteer run`` against nothing: the first sensor check (the wrist stream through the robot's address,
+    a free loopback address) refuses the start-up."""
+    import io
+
+    from powersteer.emulators.system_process import system_ports
+    from powersteer.emulators.ur import free_loopback_host
+    from powersteer.hardware import RunSession
+
+    cfg = load_config(None, ["run.first_sample_timeout_s=0.3", "run.realtime_priority=80"])
+    host = free_loopback_host(system_ports(cfg))
+    return RunSession(cfg, host, probe="none", out_dir=tmp_path, yes=True, plots=False, stream=io.StringIO(),
+                      side_channels=channels)
+
+
+def test_a_wall_clock_run_prepares_its_channels_before_any_device_at_normal_priority(tmp_path):
+    import os
+
+    from powersteer.hardware import EXIT_STARTUP
+
+    ch = _PreparedChannel()
+    s = _wallclock_run(tmp_path, [ch])
+    assert s.run() == EXIT_STARTUP
+    # prepared, never started (the start-up stopped at the first device), closed once
+    assert (ch.prepared, ch.started, ch.closed) == (1, 0, 1)
+    assert "wrist" in s.exit_reason
+    # at the scheduling the process had, not the loop's SCHED_FIFO (run.realtime_priority = 80): the threads a
+    # middleware starts in prepare() inherit it
+    if hasattr(os, "sched_getscheduler"):
+        assert ch.policy == os.sched_getscheduler(0) == os.SCHED_OTHER
+
+
+def test_a_channel_that_cannot_prepare_stops_the_run_before_any_device(tmp_path):
+    from powersteer.hardware import EXIT_STARTUP
+
+    ok, bad = _PreparedChannel(), _PreparedChannel(refuse_prepare="--ros: the ROS 2 node could not start: test")
+    s = _wallclock_run(tmp_path, [ok, bad])
+    assert s.run() == EXIT_STARTUP
+    assert s.exit_reason == "--ros: the ROS 2 node could not start: test"
+    assert (ok.prepared, ok.started, ok.closed) == (1, 0, 1) and (bad.prepared, bad.closed) == (0, 0)
+    assert not (tmp_path / "log.mcap").exists()

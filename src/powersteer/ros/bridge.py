@@ -32,14 +32,25 @@ topic              type                            frame_id    what (SI units, R
                                                                ``/robot/state`` ``joint_positions``,
                                                                ``joint_velocities``); when the robot source
                                                                has joints (the twin, a UR over RTDE)
+``breathing/      std_msgs/Float64                —           the respiratory phase the contact-force hold
+phase``                                                        estimates (fraction of a breathing cycle,
+                                                               0 at end-exhale; NaN until estimated; log
+                                                               ``/control/hold`` ``phase``); with
+                                                               ``fixture.hold.mode = force`` only
+``breathing/      std_msgs/Bool                   —           the respiratory gate: true in the estimated
+gate``                                                         end-exhale window (log ``/control/hold``
+                                                               ``gate``); with the force hold only
 ``messages``       std_msgs/String                 —           the operator's messages (transient local)
-``/diagnostics``   diagnostic_msgs/DiagnosticArray —           state, faults, loop health: at
-                                                               ``ros.diagnostics_rate_hz`` and at once on a
-                                                               change of state
+``/diagnostics``   diagnostic_msgs/DiagnosticArray —           state, faults, loop health (and, with the
+                                                               force hold, the hold: target, force, phase,
+                                                               gate): at ``ros.diagnostics_rate_hz`` and at
+                                                               once on a change of state
 =================  ==============================  ==========  ============================================
 
-``hand/wrench``, ``probe/contact``, ``command/twist``, ``tcp/pose``, ``grip/pose`` and ``joint_states`` go out
-every n-th cycle (n = ``control.rate_hz / ros.publish_rate_hz``); the raw wrist samples at the sensor's own rate.
+``hand/wrench``, ``probe/contact``, ``command/twist``, ``tcp/pose``, ``grip/pose``, ``joint_states`` and the
+breathing topics go out every n-th cycle (n = ``control.rate_hz / ros.publish_rate_hz``); the raw wrist samples
+at the sensor's own rate. ``std_msgs`` carries no header: a breathing message belongs to the cycle whose
+``command/twist`` went out just before it (the same stamp; the diagnostics' ``hold`` status carries both, stamped).
 
 Frames (REP 103 right-handed, REP 105 names in the UR driver's convention): ``base`` is the UR controller's base
 frame (ur_description's ``base``: what RTDE's poses and speedL are in); ``ft_sensor`` the wrist sensor's frame;
@@ -104,6 +115,8 @@ FRAME_SENSOR = "ft_sensor"
 FRAME_GRIP = "grip"
 FRAME_PROBE_TIP = "probe_tip"
 _GOAL_FRAMES = ("", FRAME_BASE)
+#: the contact-force hold's fields in the diagnostics' ``hold`` status (the log's ``/control/hold``)
+_HOLD_DIAG_KEYS = ("holding", "in_contact", "lift_off", "target_n", "force_n", "phase", "gate")
 
 
 class _NotedTap(Tap):
@@ -147,22 +160,24 @@ class RosBridge:
         self._node: Any = None
         self._executor: Any = None
         self._session: Session | None = None
+        self.offset_ns: int | None = None
         self.error: BaseException | None = None
 
     # ------------------------------------------------------------------ SideChannel
-    def start(self, session: Session) -> None:
+    def prepare(self) -> None:
+        """Import rclpy and create the node, its publishers, services and subscriptions (no session needed).
+
+        A wall-clock run calls this before it connects the robot: creating a node holds the interpreter for a
+        while (DDS discovery set-up, type support), longer than a UR's 0.1 s watchdog allows between commands.
+        """
+        if self._node is not None:
+            return
         try:
             import rclpy
             from rclpy.executors import SingleThreadedExecutor
         except ImportError as exc:
             raise SideChannelError(f"--ros: {INSTALL_HINT} ({exc})") from None
-        self._session = session
-        self._requests = session.requests
         self._tap = _NotedTap(self.rp.tap_snapshots)
-        # the loop's clock -> the epoch: exact for a wall-clock run (time.monotonic), else (the twin's simulation
-        # time, paced to the wall clock) taken at the first cycle the bridge sees
-        self.offset_ns: int | None = (time.time_ns() - time.monotonic_ns()) if session.now is time.monotonic \
-            else None
         self._inbox = AssistInbox(self.rp.goal_timeout_s, PoseGoalLaw.from_config(self.rp)) if self.goal else None
         try:
             self._ctx = rclpy.Context()
@@ -174,6 +189,14 @@ class RosBridge:
         except Exception as exc:  # rclpy raises its own types (RCLError, InvalidNamespaceException, ...)
             self._shutdown_ros()
             raise SideChannelError(f"--ros: the ROS 2 node could not start: {exc}") from None
+
+    def start(self, session: Session) -> None:
+        self.prepare()
+        self._session = session
+        self._requests = session.requests
+        # the loop's clock -> the epoch: exact for a wall-clock run (time.monotonic), else (the twin's simulation
+        # time, paced to the wall clock) taken at the first cycle the bridge sees
+        self.offset_ns = (time.time_ns() - time.monotonic_ns()) if session.now is time.monotonic else None
         session.attach(self._tap)
         if self._inbox is not None:
             session.assist = self._inbox
@@ -216,7 +239,7 @@ class RosBridge:
         from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
-        from std_msgs.msg import String
+        from std_msgs.msg import Bool, Float64, String
         from std_srvs.srv import Trigger
 
         node, depth = self._node, self.rp.qos_depth
@@ -225,7 +248,7 @@ class RosBridge:
         latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._msg = {"wrench": WrenchStamped, "twist": TwistStamped, "pose": PoseStamped, "string": String,
-                     "diag": DiagnosticArray, "joints": JointState}
+                     "diag": DiagnosticArray, "joints": JointState, "float": Float64, "bool": Bool}
         self._pub = {
             "wrist/raw": node.create_publisher(WrenchStamped, "wrist/raw", state),
             "hand/wrench": node.create_publisher(WrenchStamped, "hand/wrench", state),
@@ -234,6 +257,8 @@ class RosBridge:
             "tcp/pose": node.create_publisher(PoseStamped, "tcp/pose", state),
             "grip/pose": node.create_publisher(PoseStamped, "grip/pose", state),
             "joint_states": node.create_publisher(JointState, "joint_states", state),
+            "breathing/phase": node.create_publisher(Float64, "breathing/phase", state),
+            "breathing/gate": node.create_publisher(Bool, "breathing/gate", state),
             "messages": node.create_publisher(String, "messages", latched),
             "/diagnostics": node.create_publisher(DiagnosticArray, "/diagnostics", state),
         }
@@ -376,6 +401,14 @@ class RosBridge:
                 if qd is not None:
                     js.velocity = [float(a) for a in qd]
                 self._put("joint_states", js)
+        hold = snap.hold
+        if hold is not None and hold.get("mode") == "force":
+            ph = self._msg["float"]()
+            ph.data = float(hold["phase"])
+            self._put("breathing/phase", ph)
+            g = self._msg["bool"]()
+            g.data = bool(hold["gate"])
+            self._put("breathing/gate", g)
 
     def _pub_pose(self, topic: str, t: float, pos: tuple, quat: tuple) -> None:
         m = self._msg["pose"]()
@@ -451,6 +484,11 @@ class RosBridge:
                    {"faults": ",".join(faults), "reasons": ",".join(reasons)}),
             status("loop", loop_level, "snapshots dropped" if self._tap.dropped else "ok", loop_values),
         ]
+        hold = snap.hold
+        if hold is not None and hold.get("mode") == "force":
+            arr.status.append(status("hold", ok, "holding the contact force" if hold["holding"] else "not holding",
+                                     {k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in hold.items()
+                                      if k in _HOLD_DIAG_KEYS}))
         self._put("/diagnostics", arr)
 
     # ------------------------------------------------------------------ services and the goal

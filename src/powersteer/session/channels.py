@@ -18,6 +18,11 @@ A :class:`SideChannel` is what a driver is handed (``run_twin(..., side_channels
 channel attaches its tap, keeps ``session.requests`` and starts its own thread or process), and ``close()`` when
 the run ends, whatever the reason. A channel that cannot start raises :class:`SideChannelError` with the
 operator's message; the run does not start.
+
+A channel may also have ``prepare()``: the part of its set-up that needs no session and may hold the interpreter
+for a while (importing a middleware, creating its node and endpoints). A wall-clock driver calls it before it
+opens any device, so that it never runs while a connected robot's watchdog waits for the next command (a UR stops
+its control script after 0.1 s without one); ``start`` does it itself when it was not called.
 """
 
 from __future__ import annotations

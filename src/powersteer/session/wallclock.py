@@ -252,7 +252,19 @@ class WallClockRun:
         """Start up, run, shut down. Returns the exit code; never raises for device or operator problems."""
         wall0 = time.monotonic()
         rc = self.cfg.run
-        # the loop's thread at real-time priority before the devices' threads start (they inherit it)
+        # the side channels' set-up first, at normal priority: the threads a middleware starts for itself (DDS's
+        # discovery and transport threads, which never hold the interpreter's lock) inherit their creator's policy
+        # and must not compete with the loop. The channels' own Python threads start with the session, from the
+        # loop's thread, and inherit its priority: a thread that holds the interpreter's lock at normal priority
+        # and is preempted by a busy machine would keep the real-time loop waiting for the lock. Then the loop's
+        # thread at real-time priority before the devices' threads start (they inherit it)
+        try:
+            self._prepare_channels()
+        except RunError as exc:
+            self.exit_code, self.exit_reason = exc.code, str(exc)
+            self.say(str(exc))
+            self._close_channels()
+            return self.exit_code
         self.realtime = apply_realtime(rc.realtime_priority, rc.cpu_affinity, rc.lock_memory)
         if self.realtime.message:
             self.say(self.realtime.message)
@@ -283,6 +295,24 @@ class WallClockRun:
     def _startup(self) -> None:  # pragma: no cover - the driver's
         raise NotImplementedError
 
+    def _prepare_channels(self) -> None:
+        """Each side channel's session-free set-up (its optional ``prepare()``), before any device is opened: the
+        robot's watchdog is not running yet (see :mod:`powersteer.session.channels`)."""
+        for ch in self.side_channels:
+            prepare = getattr(ch, "prepare", None)
+            if prepare is None:
+                continue
+            try:
+                prepare()
+            except SideChannelError as exc:
+                raise RunError(str(exc), EXIT_STARTUP) from None
+            self._channels_started.append(ch)   # closed at the end, started or not
+
+    def _close_channels(self) -> None:
+        for ch in self._channels_started:
+            ch.close()
+        self._channels_started.clear()
+
     def _check_stop(self) -> None:
         if self._stop.is_set():
             raise RunError("stopped during start-up; nothing was armed", EXIT_INTERRUPTED)
@@ -300,7 +330,8 @@ class WallClockRun:
                 ch.start(self.session)
             except SideChannelError as exc:
                 raise RunError(str(exc), EXIT_STARTUP) from None
-            self._channels_started.append(ch)
+            if ch not in self._channels_started:
+                self._channels_started.append(ch)
         return self.session
 
     def _ask(self, question: str) -> bool:
@@ -485,8 +516,7 @@ class WallClockRun:
             finally:
                 self.recorder.close()
         self._close_devices()
-        for ch in self._channels_started:
-            ch.close()
+        self._close_channels()
         self.terminal.end()
         if self.session is not None:
             self.session.release_requests()
