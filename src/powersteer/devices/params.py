@@ -183,6 +183,12 @@ class DevicesParams(Section):
         10.0, "ur_rtde setWatchdog(min_frequency=10.0) default (protocols.md §1.8): no RTDE command input for "
         "0.1 s stops the control script and the robot", gt=0.0, le=500.0,
     )
+    ur_state_read_attempts: int = F(
+        3, "robot_state reads the RTDE timestamp before and after the state's fields (ur_rtde's getters lock the "
+        "received state one field at a time, so a packet can land between two of them) and reads again when it "
+        "changed: at most this many reads; at 500 Hz a read of ~50 us rarely straddles a packet (assumed), so the "
+        "last read is kept as it is", ge=1, le=10,
+    )
     ur_idle_keepalive_fraction: float = F(
         0.5, "while no speedL is in force (set-up, home and calibration moves, waits between them) a background "
         "thread of URRobot kicks the watchdog once the last command or kick is this fraction of the watchdog period "

@@ -372,6 +372,9 @@ class URRobot:
         self._last_sent = 0.0
         #: the idle keeper's kicks so far
         self.keepalive_kicks = 0
+        #: robot_state reads that straddled a packet and were read again (devices.ur_state_read_attempts)
+        self.torn_reads = 0
+        self._state_attempts = int(cfg.devices.ur_state_read_attempts)
         self._keeper: threading.Thread | None = None
         self._keeper_stop = threading.Event()
         self.connect()
@@ -593,12 +596,20 @@ class URRobot:
         with self._lock:
             r = self._need("receive")
             ts = self._call("getTimestamp", r.getTimestamp)
-            pose = np.asarray(self._call("getActualTCPPose", r.getActualTCPPose), dtype=float)
-            twist = np.asarray(self._call("getActualTCPSpeed", r.getActualTCPSpeed), dtype=float)
-            q = self._call("getActualQ", r.getActualQ)      # lists of six floats, kept as ur_rtde made them
-            qd = self._call("getActualQd", r.getActualQd)
-            mode = self._call("getRobotMode", r.getRobotMode)
-            safety = self._call("getSafetyMode", r.getSafetyMode)
+            for _attempt in range(self._state_attempts):
+                # the fields of one packet: ur_rtde's getters each lock the received state, so a packet can land
+                # between two of them; the timestamp before and after tells
+                pose = np.asarray(self._call("getActualTCPPose", r.getActualTCPPose), dtype=float)
+                twist = np.asarray(self._call("getActualTCPSpeed", r.getActualTCPSpeed), dtype=float)
+                q = self._call("getActualQ", r.getActualQ)      # lists of six floats, kept as ur_rtde made them
+                qd = self._call("getActualQd", r.getActualQd)
+                mode = self._call("getRobotMode", r.getRobotMode)
+                safety = self._call("getSafetyMode", r.getSafetyMode)
+                ts_after = self._call("getTimestamp", r.getTimestamp)
+                if ts_after == ts:
+                    break
+                ts = ts_after
+                self.torn_reads += 1
             now = time.monotonic()
             if ts != self._last_ts:
                 self._last_ts = ts
