@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from powersteer.analysis.fault_matrix import acceptance, fuzz_summary, render_markdown
+from powersteer.analysis.fault_matrix import acceptance
+from powersteer.analysis.fault_report import fuzz_summary, render_markdown
 from powersteer.config import load_config
 
 CFG = load_config()
@@ -91,6 +92,7 @@ def _faults_cli(monkeypatch, tmp_path, *argv):
     """``powersteer faults`` with the matrix replaced by one known row (the routing of the table is under test,
     not the cases: those run in test_faults_matrix.py), in a checkout-like working directory whose committed
     ``docs/reliability.md`` must stay as it is."""
+    import powersteer.analysis.fault_grip as fg
     import powersteer.analysis.fault_matrix as fm
     from powersteer.cli import main
 
@@ -103,7 +105,7 @@ def _faults_cli(monkeypatch, tmp_path, *argv):
         return [dict(row)]
 
     monkeypatch.setattr(fm, "run_matrix", fake_matrix)
-    monkeypatch.setattr(fm, "run_grip_cases", lambda cfg, runs, progress=None: [])   # the stiff grips' own tests
+    monkeypatch.setattr(fg, "run_grip_cases", lambda cfg, runs, progress=None: [])   # the stiff grips' own tests
     monkeypatch.chdir(tmp_path)
     docs = tmp_path / "docs" / "reliability.md"
     docs.parent.mkdir(exist_ok=True)

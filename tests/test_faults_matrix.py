@@ -10,12 +10,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import pytest  # noqa: E402
 
 from powersteer.analysis.fault_emulated import run_emulated_cases  # noqa: E402
-from powersteer.analysis.fault_matrix import (  # noqa: E402
-    QUICK_TWIN_CASES,
-    acceptance,
-    render_markdown,
-    run_twin_case,
-)
+from powersteer.analysis.fault_matrix import QUICK_TWIN_CASES, acceptance, run_twin_case  # noqa: E402
+from powersteer.analysis.fault_report import render_markdown  # noqa: E402
 from powersteer.config import load_config  # noqa: E402
 
 pytestmark = pytest.mark.realtime  # wall-clock emulators: run one at a time (tests/conftest.py)

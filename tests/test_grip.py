@@ -126,7 +126,8 @@ def test_stiff_grip_9000_is_caught_and_recovers(stiff_9000) -> None:  # noqa: AN
 
 def test_fault_matrix_grip_row(stiff_9000) -> None:  # noqa: ANN001
     """The fault matrix's stiff-grip row, from the same run: its figures meet issue 19's bounds and render."""
-    from powersteer.analysis.fault_matrix import grip_acceptance, grip_figures, grip_lines
+    from powersteer.analysis.fault_grip import grip_acceptance, grip_figures
+    from powersteer.analysis.fault_report import grip_lines
 
     cfg, _summary, log = stiff_9000
     row = grip_figures(log, cfg.twin.scenario.stroke_length_m, cfg.safety.max_linear_speed_mps)
@@ -146,7 +147,7 @@ def test_grip_figures_tell_the_hands_release_from_an_oscillation(stiff_9000) -> 
     """The decay figure judges the oscillation, not the stroke's end: the same run's true hand force with an 80 N
     step (a stiff hand letting go at the stroke's end) added stays within the bound, while a 3 N, 4 Hz ripple that
     goes on after the release (an oscillation the stabilizer failed to end) breaks it."""
-    from powersteer.analysis.fault_matrix import GRIP_RELEASE_SETTLE_S, grip_acceptance, grip_figures
+    from powersteer.analysis.fault_grip import GRIP_RELEASE_SETTLE_S, grip_acceptance, grip_figures
     from powersteer.record import TOPIC_TRUTH, Log, Table
 
     cfg, _summary, log = stiff_9000

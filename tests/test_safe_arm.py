@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from powersteer.analysis.fault_matrix import arm_acceptance, run_arm_case
+from powersteer.analysis.fault_arm import arm_acceptance, run_arm_case
 from powersteer.config import load_config
 from powersteer.session import build_controller
 

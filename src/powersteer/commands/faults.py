@@ -47,9 +47,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from powersteer.analysis.fault_arm import run_arm_cases
     from powersteer.analysis.fault_breathing import run_breathing_cases
     from powersteer.analysis.fault_emulated import run_emulated_cases
-    from powersteer.analysis.fault_matrix import fuzz_summary, render_markdown, run_matrix, run_normal_operation
+    from powersteer.analysis.fault_grip import run_grip_cases
+    from powersteer.analysis.fault_matrix import run_matrix, run_normal_operation
+    from powersteer.analysis.fault_report import fuzz_summary, render_markdown
     from powersteer.hardware import RunSession
 
     cfg = load_config(args.config, args.overrides)
@@ -65,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
     progress(f"the cases' logs go to {runs}" + (f", the table to {out}" if out is not None else ""))
     try:
         rows = run_matrix(cfg, runs, quick=args.quick, progress=progress,
-                          run_emulated=None if args.no_emulated else emulated, run_breathing=run_breathing_cases)
+                          run_emulated=None if args.no_emulated else emulated, run_breathing=run_breathing_cases,
+                          run_arm=run_arm_cases)
     except RuntimeError as exc:
         print(f"powersteer faults: {exc}", file=sys.stderr)
         return 1
@@ -78,8 +82,6 @@ def run(args: argparse.Namespace) -> int:
             return 1
     grip = None
     if not args.quick:
-        from powersteer.analysis.fault_matrix import run_grip_cases
-
         grip = run_grip_cases(cfg, runs, progress=progress)
     fuzz = None
     fuzz_json = out.parent / "fuzz-long.json" if out is not None else None
