@@ -43,7 +43,7 @@ def _write(path, n=2000, compression="zstd"):
 def test_fast_append_writes_the_same_bytes_as_mcap_add_message(tmp_path, monkeypatch):
     fast = tmp_path / "fast.mcap"
     _write(fast)
-    monkeypatch.setattr(record._ChunkAppender, "for_writer", classmethod(lambda cls, w: None))
+    monkeypatch.setattr(record.writer._ChunkAppender, "for_writer", classmethod(lambda cls, w: None))
     public = tmp_path / "public.mcap"
     _write(public)
     assert fast.read_bytes() == public.read_bytes()

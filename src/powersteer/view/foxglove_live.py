@@ -45,12 +45,10 @@ class ChannelSpec(tuple):
 def record_channel_spec(topic: str, payload: Mapping[str, Any]) -> ChannelSpec:
     """The ONE adapter between the log's format and the live channels: the encoding and the schema the recorder
     gives ``topic`` for a first message ``payload`` (its fields, ``t`` excluded), and the function that encodes a
-    message (``payload`` plus ``t``) to bytes. Today: JSON messages with a JSON schema (record.py)."""
-    import json
-
-    schema = record._schema_for(topic, payload)
-    name = topic.strip("/").replace("/", ".") or topic
-    return ChannelSpec(("json", name, "jsonschema", json.dumps(schema).encode(), record._encode))
+    message (``payload`` plus ``t``) to bytes. Today: JSON messages with a JSON schema
+    (:func:`powersteer.record.topic_codec`'s ``"json"`` codec)."""
+    c = record.topic_codec(topic, payload, encoding="json")
+    return ChannelSpec((c.message_encoding, c.schema_name, c.schema_encoding, c.schema_data, c.encode))
 
 
 class _LivePublisher(record.Recorder):
