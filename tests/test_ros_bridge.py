@@ -199,6 +199,16 @@ def _wait(pred, timeout: float, what: str) -> None:  # noqa: ANN001
         time.sleep(0.01)
 
 
+def _end(proc, listener: Listener, mp: pytest.MonkeyPatch) -> None:  # noqa: ANN001
+    """After a run: the child killed if it still runs, this process's node closed, the environment restored."""
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+    time.sleep(0.2)
+    listener.close()
+    mp.undo()
+
+
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("ros")
@@ -254,12 +264,7 @@ def run(tmp_path_factory):
         stdout, stderr = proc.communicate(timeout=120.0)
         res["rc"], res["stderr"] = proc.returncode, stderr
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        time.sleep(0.2)
-        L.close()
-        mp.undo()
+        _end(proc, L, mp)
     assert res["rc"] == 0, res["stderr"][-3000:]
     res["log"] = read_log(out / "log.mcap")
     offsets = {v["clock_offset_ns"] for _t, v, _m in L.diag("loop")}
@@ -562,12 +567,7 @@ def breathing(tmp_path_factory):
     try:
         stdout, stderr = proc.communicate(timeout=120.0)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        time.sleep(0.2)
-        L.close()
-        mp.undo()
+        _end(proc, L, mp)
     assert proc.returncode == 0, stderr[-3000:]
     offsets = {v["clock_offset_ns"] for _t, v, _m in L.diag("loop")}
     assert len(offsets) == 1, offsets
