@@ -69,18 +69,15 @@ class SampleClock:
 
 
 class _Delayed:
-    """Samples in flight: released once their arrival time has passed."""
+    """Samples in flight: released once their arrival time has passed. At most the samples of
+    ``latency + buffer_s`` at ``rate_hz`` (plus one) are held: a reader that does not poll for longer loses the
+    oldest, as a device's own buffer overflows; one that never polls (the load cell of a run with another probe
+    sensor) holds memory bounded."""
 
-    def __init__(self, latency_s: float):
+    def __init__(self, latency_s: float, rate_hz: float, buffer_s: float):
         self.latency = latency_s
-        self.queue: deque = deque()
+        self.queue: deque = deque(maxlen=int(math.ceil((latency_s + buffer_s) * rate_hz)) + 1)
         self.seq = 0
-
-    def limit(self, rate_hz: float, buffer_s: float) -> None:
-        """Hold at most the samples of ``latency + buffer_s`` at ``rate_hz`` (plus one): a reader that does not
-        poll for longer loses the oldest, as a device's own buffer overflows; one that never polls (the load cell
-        of a run with another probe sensor) holds memory bounded."""
-        self.queue = deque(self.queue, maxlen=int(math.ceil((self.latency + buffer_s) * rate_hz)) + 1)
 
     def push(self, t_sample: float, make) -> None:
         self.queue.append((t_sample + self.latency, self.seq, make))
@@ -138,9 +135,9 @@ def make_drift(cfg, on_in_scenario: bool, rng: np.random.Generator) -> SensorDri
 class WristSensorModel:
     """6-axis wrist sensor: truth + cable drag + bias + white noise, zero offset, quantisation."""
 
-    def __init__(self, cfg: WristSensorModelParams, rate_hz: float, rng: np.random.Generator):
+    def __init__(self, cfg: WristSensorModelParams, rate_hz: float, rng: np.random.Generator, buffer_s: float):
         self.clock = SampleClock(rate_hz)
-        self.out = _Delayed(cfg.latency_s)
+        self.out = _Delayed(cfg.latency_s, rate_hz, buffer_s)
         self.rng = rng
         self.sigma = np.asarray(cfg.noise_std, dtype=float)
         self.bias = np.asarray(cfg.bias, dtype=float)
@@ -215,10 +212,10 @@ def housing_of_day(cc: CompliantHousingParams) -> tuple[np.ndarray, np.ndarray, 
 class ProbeSensorModel:
     """3-axis probe sensor; 'healthy' or 'compliant' (hysteretic, cross-coupled housing, seed Fig. 6)."""
 
-    def __init__(self, cfg: ProbeSensorModelParams, rate_hz: float, rng: np.random.Generator):
+    def __init__(self, cfg: ProbeSensorModelParams, rate_hz: float, rng: np.random.Generator, buffer_s: float):
         self.clock = SampleClock(rate_hz)
         self.dt = 1.0 / rate_hz
-        self.out = _Delayed(cfg.latency_s)
+        self.out = _Delayed(cfg.latency_s, rate_hz, buffer_s)
         self.rng = rng
         self.cfg = cfg
         self.sigma = np.asarray(cfg.noise_std_n, dtype=float)
@@ -274,9 +271,9 @@ class ProbeSensorModel:
 class LoadCellModel:
     """1-axis load cell → amplifier → 10-bit ADC; 'saturated' reproduces the seed's broken cell (SPEC §2)."""
 
-    def __init__(self, cfg: LoadCellModelParams, rng: np.random.Generator):
+    def __init__(self, cfg: LoadCellModelParams, rng: np.random.Generator, buffer_s: float):
         self.clock = SampleClock(cfg.rate_hz)
-        self.out = _Delayed(cfg.latency_s)
+        self.out = _Delayed(cfg.latency_s, cfg.rate_hz, buffer_s)
         self.rng = rng
         self.cfg = cfg
         self.levels = 2**cfg.adc_bits

@@ -148,12 +148,9 @@ class Twin:
         # sensors, each with its own generator spawned from the seed
         ss = np.random.SeedSequence(int(seed))
         g_wrist, g_probe, g_load = (np.random.default_rng(s) for s in ss.spawn(3))
-        self.wrist = WristSensorModel(tw.wrist, cfg.sensors.wrist_rate_hz, g_wrist)
-        self.probe = ProbeSensorModel(tw.probe, cfg.sensors.probe_rate_hz, g_probe)
-        self.loadcell = LoadCellModel(tw.loadcell, g_load)
-        for sensor, rate in ((self.wrist, cfg.sensors.wrist_rate_hz), (self.probe, cfg.sensors.probe_rate_hz),
-                             (self.loadcell, tw.loadcell.rate_hz)):
-            sensor.out.limit(rate, tw.sensor_buffer_s)
+        self.wrist = WristSensorModel(tw.wrist, cfg.sensors.wrist_rate_hz, g_wrist, tw.sensor_buffer_s)
+        self.probe = ProbeSensorModel(tw.probe, cfg.sensors.probe_rate_hz, g_probe, tw.sensor_buffer_s)
+        self.loadcell = LoadCellModel(tw.loadcell, g_load, tw.sensor_buffer_s)
         self.operator = OperatorModel(tw.operator)
         self._intent = HandIntent()
         self._hand_override: HandIntent | None = None
