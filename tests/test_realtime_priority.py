@@ -102,3 +102,71 @@ def test_fifo_in_force_then_restored_and_ur_rtde_priorities():
     assert during == (os.SCHED_FIFO, 7, [cpu], 61, 62)
     assert child == (os.SCHED_FIFO, 7)   # a thread started by the loop's thread inherits its policy
     assert after == (os.SCHED_OTHER, sorted(os.sched_getaffinity(0)))
+
+
+def _policy() -> tuple[int, int]:
+    return os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+
+
+def test_normal_priority_inside_the_block_for_the_threads_started_there_then_fifo_again():
+    if not _fifo_permitted():
+        pytest.skip("SCHED_FIFO not permitted here")
+
+    def go():
+        st = rt.apply_realtime(9)
+        before = _policy()
+        child: list = []
+        with rt.normal_priority() as changed:
+            inside = _policy()
+            th = threading.Thread(target=lambda: child.append(_policy()))   # a middleware's own thread
+            th.start()
+            th.join()
+        after = _policy()
+        with rt.normal_priority() as changed_again:   # already normal inside: nothing to change
+            with rt.normal_priority() as nested:
+                pass
+        st.restore()
+        return before, changed, inside, child[0], after, changed_again, nested
+    before, changed, inside, child, after, changed_again, nested = _in_thread(go)
+    assert before == (os.SCHED_FIFO, 9) and changed
+    assert inside == child == (os.SCHED_OTHER, 0)
+    assert after == (os.SCHED_FIFO, 9)
+    assert changed_again and not nested
+
+
+def _thread_policies() -> dict[int, int]:
+    """Every thread of this process: its scheduling policy (``/proc/self/task/<tid>/stat``, field 41)."""
+    out = {}
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{tid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        out[int(tid)] = int(fields[38])   # field 41 of the whole line, 39 after the command name
+    return out
+
+
+def test_the_ros_bridges_dds_threads_run_at_normal_priority_under_a_real_time_caller():
+    pytest.importorskip("rclpy", reason="the ROS 2 extra (make ros) is not installed")
+    if not _fifo_permitted() or not os.path.isdir("/proc/self/task"):
+        pytest.skip("SCHED_FIFO or /proc not available here")
+    from powersteer.config import Config
+    from powersteer.ros.bridge import RosBridge
+
+    def go():
+        st = rt.apply_realtime(9)
+        old = set(_thread_policies())
+        bridge = RosBridge(Config(), namespace="/ps_prio_test")
+        try:
+            bridge.prepare()
+            new = {tid: pol for tid, pol in _thread_policies().items() if tid not in old}
+            mine = _policy()
+        finally:
+            bridge.close()
+            st.restore()
+        return new, mine
+    new, mine = _in_thread(go)
+    assert mine == (os.SCHED_FIFO, 9)       # the caller's own policy is back
+    assert new, "creating a ROS 2 node started no thread"
+    assert set(new.values()) == {os.SCHED_OTHER}, new

@@ -100,6 +100,7 @@ from powersteer.core.frames import rotvec_to_matrix
 from powersteer.core.types import FAULT_REASONS, Reason
 from powersteer.session.channels import SideChannelError, Snapshot, Tap
 from powersteer.session.goal import AssistInbox, PoseGoalLaw, rotvec_to_quaternion
+from powersteer.session.realtime import normal_priority
 
 if TYPE_CHECKING:
     from powersteer.session.session import Session
@@ -180,12 +181,14 @@ class RosBridge:
         self._tap = _NotedTap(self.rp.tap_snapshots)
         self._inbox = AssistInbox(self.rp.goal_timeout_s, PoseGoalLaw.from_config(self.rp)) if self.goal else None
         try:
-            self._ctx = rclpy.Context()
-            rclpy.init(context=self._ctx)
-            self._node = rclpy.create_node(self.node_name, namespace=self.namespace, context=self._ctx)
-            self._make_endpoints()
-            self._executor = SingleThreadedExecutor(context=self._ctx)
-            self._executor.add_node(self._node)
+            # DDS's threads (discovery, transport), started here, at normal priority whatever this thread's policy
+            with normal_priority():
+                self._ctx = rclpy.Context()
+                rclpy.init(context=self._ctx)
+                self._node = rclpy.create_node(self.node_name, namespace=self.namespace, context=self._ctx)
+                self._make_endpoints()
+                self._executor = SingleThreadedExecutor(context=self._ctx)
+                self._executor.add_node(self._node)
         except Exception as exc:  # rclpy raises its own types (RCLError, InvalidNamespaceException, ...)
             self._shutdown_ros()
             raise SideChannelError(f"--ros: the ROS 2 node could not start: {exc}") from None
@@ -614,13 +617,14 @@ class TwinStatePublisher:
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         try:
-            self._ctx = rclpy.Context()
-            rclpy.init(context=self._ctx)
-            self._node = rclpy.create_node("powersteer_emulate", namespace=self.namespace, context=self._ctx)
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.rp.qos_depth,
-                             reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-            self._pub_js = self._node.create_publisher(JointState, "joint_states", qos)
-            self._pub_pose = self._node.create_publisher(PoseStamped, "tcp/pose", qos)
+            with normal_priority():   # DDS's threads must not compete with the emulated devices' real-time ones
+                self._ctx = rclpy.Context()
+                rclpy.init(context=self._ctx)
+                self._node = rclpy.create_node("powersteer_emulate", namespace=self.namespace, context=self._ctx)
+                qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.rp.qos_depth,
+                                 reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+                self._pub_js = self._node.create_publisher(JointState, "joint_states", qos)
+                self._pub_pose = self._node.create_publisher(PoseStamped, "tcp/pose", qos)
         except Exception as exc:  # noqa: BLE001 - rclpy's own error types
             self.close()
             raise SideChannelError(f"--ros: the ROS 2 node could not start: {exc}") from None

@@ -18,10 +18,12 @@ import ctypes.util
 import errno
 import os
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["RealtimeState", "apply_realtime", "process_realtime", "PERMISSION_FIX"]
+__all__ = ["RealtimeState", "apply_realtime", "process_realtime", "normal_priority", "PERMISSION_FIX"]
 
 #: the operator's fix when SCHED_FIFO is refused (EPERM)
 PERMISSION_FIX = (
@@ -134,6 +136,37 @@ def apply_realtime(priority: int, affinity: tuple[int, ...] = (), lock_memory: b
     except OSError:
         st.affinity = None
     return st
+
+
+@contextmanager
+def normal_priority() -> Iterator[bool]:
+    """The calling thread at normal scheduling (SCHED_OTHER) inside the block, as it was after: for the set-up of a
+    middleware whose own threads (DDS discovery and transport) inherit the creating thread's policy and must not
+    compete with a real-time loop, whatever policy the process was started with (a child of a real-time process
+    inherits SCHED_FIFO). Yields whether the policy was changed; never raises for a refusal."""
+    if not hasattr(os, "sched_setscheduler"):
+        yield False
+        return
+    try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    except OSError:
+        yield False
+        return
+    changed = False
+    if policy != os.SCHED_OTHER:
+        try:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            changed = True
+        except OSError:
+            pass
+    try:
+        yield changed
+    finally:
+        if changed:
+            try:
+                os.sched_setscheduler(0, policy, param)
+            except OSError:
+                pass
 
 
 def process_realtime(pid: int, priority: int) -> int:
