@@ -181,7 +181,7 @@ def test_pressing_sets_the_target_and_letting_go_holds_it():
 
 
 def test_respiratory_gate_on_a_breathing_signal():
-    g = RespiratoryGate(HoldParams())
+    g = RespiratoryGate(HoldParams(), 0.002)
     errs, opens = [], []
     dt, T = 0.002, 4.0
     prev = False
@@ -193,11 +193,68 @@ def test_respiratory_gate_on_a_breathing_signal():
         if g.gate and not prev and t > 12.0:
             opens.append(t)
         prev = g.gate
-    assert np.sqrt(np.mean(np.square(errs))) < 0.05
-    # the gate opens 0.15 of a cycle before each end-exhale (t = 4 k), within 150 ms
+    assert g.period == pytest.approx(T, rel=0.01) and g.mean_period == pytest.approx(T, rel=0.01)
+    assert np.sqrt(np.mean(np.square(errs))) < 0.01
+    # the gate opens 0.15 of a cycle before each end-exhale (t = 4 k), within 20 ms
+    assert len(opens) == 7
     for t_open in opens:
         true = (round((t_open + 0.6) / T) * T) - 0.15 * T
-        assert abs(t_open - true) < 0.15
+        assert abs(t_open - true) < 0.02
+
+
+def _gate_on_twin_waveform(seed: int, wander_m: float, **breathing):
+    """The gate on the twin's seeded waveform (10 % period and amplitude variability) plus a slow wander of the
+    surface estimate (the force hold's residue): the phase error and each true gate opening's timing error."""
+    m = _motion(seed, **breathing)
+    g = RespiratoryGate(HoldParams(), 0.01)
+    rng = np.random.default_rng(seed)
+    w, dt = 0.0, 0.01
+    ts = np.arange(0.0, 60.0, dt)
+    ph_est, ph_true, g_est, g_true = [], [], [], []
+    for t in ts:
+        h, _, ph, gate = m.state(t)
+        w += 0.2 * (wander_m * rng.standard_normal() - w)     # ~0.5 s correlated wander
+        g.update(t, 0.30 + h + w, dt)
+        ph_est.append(np.nan if g.phase is None else g.phase)
+        ph_true.append(ph)
+        g_est.append(g.gate)
+        g_true.append(gate)
+    ph_est, ph_true = np.array(ph_est), np.array(ph_true)
+    g_est, g_true = np.array(g_est), np.array(g_true)
+    late = ts > 12.0
+    d = ((ph_est - ph_true + 0.5) % 1.0 - 0.5)[late]
+    up_true = ts[1:][g_true[1:] & ~g_true[:-1] & late[1:]]
+    up_est = ts[1:][g_est[1:] & ~g_est[:-1]]
+    errs = [up_est[np.argmin(np.abs(up_est - a))] - a for a in up_true]
+    return np.sqrt(np.nanmean(d ** 2)), np.isfinite(d).mean(), np.array(errs), m
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_respiratory_gate_on_irregular_breathing_with_a_wandering_estimate(seed):
+    # the twin's irregular breathing, the surface estimate wandering ~0.5 mm (as on the twin's plateau): the
+    # issue's bounds (phase RMS <= 0.1 of a cycle, the gate opening within 150 ms of the true end-exhale's)
+    rms, tracked, errs, _ = _gate_on_twin_waveform(seed, 0.0005, **QUIET)
+    assert tracked > 0.99
+    assert rms <= 0.05
+    assert len(errs) >= 10 and np.max(np.abs(errs)) <= 0.150
+
+
+def test_respiratory_gate_is_not_thrown_by_a_cough_on_a_breath():
+    # a cough (15 mm in 0.3 s) on the rise of a breath is a spike, not a breath: the next openings stay in time
+    m0 = _motion(0, **QUIET)
+    starts = [s for s in m0.end_exhale_times(20.0, 40.0)]
+    at = starts[0] + 0.4 * m0._T[m0._starts.index(starts[0])]          # mid-inhale of a breath
+    rms, _, errs, m = _gate_on_twin_waveform(0, 0.0002, deep_breath_at_s=-1.0, cough_at_s=at)
+    assert rms <= 0.06
+    assert np.max(np.abs(errs)) <= 0.100     # (without the spike's foot: -150 ms; without the peak: -3.2 s)
+
+
+def test_respiratory_gate_stays_closed_without_breathing():
+    g = RespiratoryGate(HoldParams(), 0.01)
+    rng = np.random.default_rng(0)
+    for i in range(3000):      # 30 s of a still patient: the estimate wanders 0.3 mm
+        g.update(i * 0.01, 0.25 + 0.0003 * rng.standard_normal(), 0.01)
+        assert g.phase is None and not g.gate
 
 
 # ---------------------------------------------------------------------------------------------- the twin
@@ -217,22 +274,30 @@ def test_the_twin_phantom_follows_the_breathing_without_contact():
 
 
 @pytest.fixture(scope="module")
-def tilted_hold(tmp_path_factory):
+def curved_hold(tmp_path_factory):
     from powersteer.session.twin import run_twin
 
-    cfg = load_config(None, ["fixture.hold.mode=force", "twin.phantom.tilt_deg=25",
-                             "twin.scenario.breathing_hold_s=11", "bias.samples=300",
+    cfg = load_config(None, ["fixture.hold.mode=force", "twin.phantom.shape=cylinder", "twin.phantom.tilt_deg=25",
+                             "twin.scenario.breathing_hold_s=13", "bias.samples=300",
                              "twin.phantom.breathing.deep_breath_at_s=-1",
                              "twin.phantom.breathing.cough_at_s=-1"])
-    return run_twin(cfg, "breathing-hold", seed=1, out_dir=tmp_path_factory.mktemp("tilt"), plots=False,
+    return run_twin(cfg, "breathing-hold", seed=1, out_dir=tmp_path_factory.mktemp("curved"), plots=False,
                     snapshot=False)
 
 
-def test_force_hold_on_a_tilted_breathing_phantom(tilted_hold):
-    b = tilted_hold["breathing"]
+def test_force_hold_on_a_tilted_curved_breathing_phantom(curved_hold):
+    # the cylinder (r 15 cm) tilted 25 deg: the hardest normal of the issue's phantoms
+    b = curved_hold["breathing"]
     assert b["contact_force_target_n"] > 7.0
     assert b["contact_force_error_rms_n"] <= 0.3 and b["contact_force_error_max_n"] <= 1.0
     assert b["lift_off_events"] == 0 and b["probe_force_max_n"] <= 20.0
     assert b["normal_error_max_deg"] <= 3.0
     assert abs(b["normal_tracking_phase_lag_deg"]) <= 5.0
-    assert tilted_hold["metrics"]["safety_events"] == {}
+    assert curved_hold["metrics"]["safety_events"] == {}
+
+
+def test_respiratory_gate_on_the_twin(curved_hold):
+    # the gate from the hold's own signals against the twin's truth: the issue's bounds
+    b = curved_hold["breathing"]
+    assert b["breathing_phase_error_rms"] is not None and b["breathing_phase_error_rms"] <= 0.10
+    assert b["gate_timing_error_ms"] is not None and abs(b["gate_timing_error_ms"]) <= 150.0

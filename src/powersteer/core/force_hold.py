@@ -6,8 +6,9 @@ of breathing). :class:`ForceHold` (``fixture.hold.mode = "force"``) replaces the
 touches the patient (hybrid force/motion control, wave-2 references §2):
 
 * the contact normal ``n`` is estimated online from the probe force's direction (low-passed, the direction of
-  the probe's sliding removed so friction does not tilt it); ``fixture.surface_normal_base`` is the fallback
-  before the first contact;
+  the probe's sliding removed so friction does not tilt it, and only while the surface is nearly still: a
+  breathing surface drags the probe and friction tilts the force); ``fixture.surface_normal_base`` is the
+  fallback before the first contact;
 * along ``n`` the velocity is a PI force loop on the contact force ``F_n = f·n`` about the target ``F_t``,
   plus the feedforward of the surface's velocity estimated online (the TCP's normal velocity plus the force's
   rate over the tissue stiffness: ``v_s = v·n + dF_n/dt / k``, low-passed); tangential motion stays the
@@ -24,9 +25,10 @@ touches the patient (hybrid force/motion control, wave-2 references §2):
   is never chased beyond the caps.
 
 :class:`RespiratoryGate` estimates the breathing phase online from the probe's normal motion and the contact
-force (the surface's estimated position ``s = x·n + F_n / k``): mid-level crossings of ``s`` give each breath's
-end-inhale (the middle of the upper half-cycle) and the period; the phase counts from the end-exhale half a
-period after it; the gate is open within ``gate_half_width`` of the end-exhale.
+force (the surface's estimated position ``s = (x - x0)·n + F_n / k``, ``x0`` where the hold started): each
+breath is timed on its steep parts (its ascent and descent through the middle of its span), which give its
+own period and start under Lujan's waveform; the phase runs from that start; the gate is open within
+``gate_half_width`` of the end-exhale.
 
 Pure and deterministic (no clocks, no I/O); plain floats on the per-cycle path.
 """
@@ -76,6 +78,11 @@ class HoldParams(Section):
     force_cutoff_hz: float = F(15.0, "low-pass of the contact force the loop uses (the 50 Hz probe's noise; "
                                "assumed)", gt=0.0)
     normal_cutoff_hz: float = F(0.5, "low-pass of the normal estimate's direction (assumed)", gt=0.0)
+    normal_still_speed_mps: float = F(
+        0.005, "the normal estimate follows the force's direction only while the surface's estimated speed is "
+        "below this (the end-exhale and end-inhale of a breath; a moving surface drags the probe and friction "
+        "tilts the force: on the twin's cylinder 3-4 deg on the exhale descent, 11 deg in a cough; half the "
+        "quiet breath's steepest ~10 mm/s; tuned on the twin)", gt=0.0)
     slide_speed_mps: float = F(0.002, "tangential speed above which the sliding direction is removed from the "
                                "force's direction (friction; assumed)", gt=0.0)
     max_normal_speed_mps: float = F(
@@ -101,9 +108,31 @@ class HoldParams(Section):
                                "(as twin.phantom.breathing.gate_half_width)", gt=0.0, le=0.5)
     gate_min_period_s: float = F(2.0, "breaths shorter than this are not breaths (a cough; 30/min)", gt=0.0)
     gate_max_period_s: float = F(10.0, "breaths longer than this are not breaths (6/min)", gt=0.0)
-    gate_envelope_s: float = F(
-        3.0, "time constant of the breathing signal's min/max envelopes: back within a breath or two after a deep "
-        "breath or a cough (8 s missed breaths after them on the twin; assumed)", gt=0.0)
+    gate_lujan_n: int = F(
+        2, "the breathing waveform's shape the gate assumes: Lujan's h = A sin^(2n)(pi phase), n = 2 the typical "
+        "free-breathing exponent with a flat end-exhale plateau (Lujan et al., Med. Phys. 26:715, 1999; as "
+        "twin.phantom.breathing.lujan_n)", ge=1, le=4)
+    gate_level: float = F(
+        0.5, "the level, as a fraction of each breath's trough-to-peak span, whose ascent and descent time the "
+        "breath (mid-span: where the waveform is steepest and the trough's and peak's errors weigh least; "
+        "assumed)", gt=0.05, lt=0.95)
+    gate_min_amplitude_m: float = F(
+        0.002, "a breath spans at least this (trough to peak) to be timed: below it, the surface estimate's "
+        "wander (~1 mm on the twin's plateau) and the force loop's residue (assumed; quiet breathing 5-15 mm, "
+        "issue 13)", gt=0.0)
+    gate_smoothing_hz: float = F(
+        5.3, "low-pass of the surface estimate before timing (30 ms; breathing < 0.5 Hz; assumed)", gt=0.0)
+    gate_period_gain: float = F(
+        0.3, "step gain of the mean breath period the phase runs at until the next breath is timed (about the "
+        "last 3 breaths; breath-to-breath period variability 10-20 %, twin.phantom.breathing.period_cv; "
+        "assumed)", gt=0.0, le=1.0)
+    gate_spike_rate_mps: float = F(
+        0.04, "a rise faster than this is a spike (a cough: 15 mm in 0.3 s, ~50 mm/s on average, issue 13), not "
+        "the breath's (quiet breathing's steepest ~10 mm/s at 10 mm and 4 s; a deep breath's up to ~35 mm/s): "
+        "a too-short 'breath' is cut at the spike's foot (assumed)", gt=0.0)
+    gate_lost_cycles: float = F(
+        1.5, "no breath timed for this many mean periods after the last one ended: the phase is unknown and the "
+        "gate closed (assumed)", gt=1.0, le=5.0)
 
 
 _ALPHAS: dict[tuple[float, float], float] = {}
@@ -123,60 +152,152 @@ def _alpha(cutoff_hz: float, dt: float) -> float:
 
 
 class RespiratoryGate:
-    """Online breathing phase and end-exhale gate from the surface's estimated normal position (see module)."""
+    """Online breathing phase and end-exhale gate from the surface's estimated normal position (see module).
 
-    def __init__(self, p: HoldParams) -> None:
+    Each breath is detected on its exhale descent, where the signal is steep and well observed (the end-exhale
+    plateau is not: there the estimate wanders by about as much as the plateau's height): the signal's trough
+    ``b`` (its minimum since the last breath) and the peak ``P`` after it give the level ``L = b + q (P - b)``
+    (``q = gate_level``); when the signal falls through ``L`` after the peak the breath's ascent through ``L`` is
+    looked up in the recent history. For Lujan's waveform ``h = A sin^(2n)(pi phi)`` (phase 0 at end-exhale)
+    both crossings lie ``phi_q = asin(q^(1/2n)) / pi`` from the breath's ends, so the breath's own period is
+    ``T = (t_down - t_up) / (1 - 2 phi_q)`` and its start ``(t_up + t_down) / 2 - T / 2``; the phase runs from
+    that start over ``T``, and on through the following breath at the mean of the recent periods, held at the
+    descent's phase ``1 - phi_q`` until the next breath is detected (a breath cannot be past its descent before
+    the descent is seen). A "breath" too short to be one is a spike (a cough): it is forgotten, the trough kept,
+    the peak taken from before the spike's foot (or the last breath's span). The gate is open within
+    ``gate_half_width`` of the end-exhale (phase 0)."""
+
+    def __init__(self, p: HoldParams, update_period_s: float) -> None:
+        """``update_period_s``: how often :meth:`update` is called (the history covers gate_max_period_s)."""
         self.p = p
+        n2 = 2 * p.gate_lujan_n
+        self.phi_q = math.asin(p.gate_level ** (1.0 / n2)) / math.pi
+        self._n = max(int(math.ceil(p.gate_max_period_s / update_period_s)) + 2, 16)
+        self._lag_s = 1.0 / (2.0 * math.pi * p.gate_smoothing_hz)
         self.reset()
 
     def reset(self) -> None:
-        self.lo = self.hi = None
-        self.above = False
-        self.t_up: float | None = None
-        self.t_peak: float | None = None
-        self.period: float | None = None
+        self._x: float | None = None
+        self._ts = [0.0] * self._n      # the smoothed signal's recent history (a ring)
+        self._xs = [0.0] * self._n
+        self._i = 0
+        self._count = 0
+        self.lo = self.hi = 0.0
+        self._t_lo = self._t_hi = 0.0
+        self.start: float | None = None     # the last detected breath's start (its end-exhale centre)
+        self.period: float | None = None    # that breath's period
+        self.mean_period: float | None = None
+        self._span_prev: float | None = None   # the last timed breath's trough-to-peak span
         self.phase: float | None = None
         self.gate = False
-        self._s = None
 
+    def _ascent(self, level: float, t_peak: float) -> float | None:
+        """The time the history rose through ``level`` last before ``t_peak`` (interpolated)."""
+        n, ts, xs = self._n, self._ts, self._xs
+        j = (self._i - 1) % n
+        k = 0
+        while k < self._count - 1 and ts[j] > t_peak:
+            j = (j - 1) % n
+            k += 1
+        while k < self._count - 1:
+            i = (j - 1) % n
+            if xs[i] < level <= xs[j]:
+                return ts[i] + (ts[j] - ts[i]) * (level - xs[i]) / (xs[j] - xs[i])
+            j = i
+            k += 1
+        return None
+
+    def _foot(self, t_up: float) -> float:
+        """Where the rise through ``t_up`` began to be faster than gate_spike_rate_mps (a spike's foot)."""
+        n, ts, xs = self._n, self._ts, self._xs
+        rate = self.p.gate_spike_rate_mps
+        j = (self._i - 1) % n
+        k = 0
+        while k < self._count - 1 and ts[j] > t_up:
+            j = (j - 1) % n
+            k += 1
+        while k < self._count - 1:
+            i = (j - 1) % n
+            if xs[j] - xs[i] < rate * (ts[j] - ts[i]):
+                return ts[i]
+            j = i
+            k += 1
+        return ts[j]
+
+    def _max_between(self, t0: float, t1: float) -> tuple[float, float]:
+        """The history's largest value in [t0, t1] and its time."""
+        n, ts, xs = self._n, self._ts, self._xs
+        best, tb = -math.inf, t0
+        j = (self._i - 1) % n
+        for _ in range(self._count):
+            tj = ts[j]
+            if tj < t0:
+                break
+            if tj <= t1 and xs[j] > best:
+                best, tb = xs[j], tj
+            j = (j - 1) % n
+        return (best, tb) if best > -math.inf else (self.lo, self._t_lo)
 
     def update(self, t: float, s: float, dt: float) -> None:
         """One cycle: ``s`` the surface's estimated position along the normal (m)."""
         p = self.p
-        if self._s is None:
-            self._s = s
-            self.lo = self.hi = s
-        self._s += _alpha(1.0 / (2.0 * math.pi * 0.03), dt) * (s - self._s)   # 30 ms smoothing of the signal
-        x = self._s
-        k = min(dt / p.gate_envelope_s, 1.0)
-        lo, hi = self.lo, self.hi
-        lo = x if x < lo else lo + k * (x - lo)
-        hi = x if x > hi else hi + k * (x - hi)
-        self.lo, self.hi = lo, hi
-        span = hi - lo
-        if span > 1e-4:
-            mid = 0.5 * (lo + hi)
-            hyst = 0.1 * span
-            if not self.above and x > mid + hyst:
-                self.above = True
-                self.t_up = t
-            elif self.above and x < mid - hyst:
-                self.above = False
-                if self.t_up is not None:
-                    peak = 0.5 * (self.t_up + t)
-                    if self.t_peak is not None:
-                        T = peak - self.t_peak
-                        if p.gate_min_period_s <= T <= p.gate_max_period_s:
-                            self.period = T if self.period is None else 0.5 * self.period + 0.5 * T
-                    self.t_peak = peak
-        if self.period is not None and self.t_peak is not None:
-            ph = ((t - self.t_peak) / self.period + 0.5) % 1.0
-            self.phase = ph
+        if self._x is None:
+            self._x = self.lo = self.hi = s
+            self._t_lo = self._t_hi = t
+        x_prev = self._x
+        t_prev = self._ts[(self._i - 1) % self._n] if self._count else t
+        x = self._x = x_prev + _alpha(p.gate_smoothing_hz, dt) * (s - x_prev)
+        self._ts[self._i] = t
+        self._xs[self._i] = x
+        self._i = (self._i + 1) % self._n
+        self._count = min(self._count + 1, self._n)
+        if x < self.lo or t - self._t_lo > p.gate_max_period_s:
+            # a new trough (or the last is older than a breath can be): the peak is looked for after it
+            self.lo = self.hi = x
+            self._t_lo = self._t_hi = t
+        elif x > self.hi and x > x_prev:    # a peak grows on a rise only (not on a spike's fall)
+            self.hi = x
+            self._t_hi = t
+        span = self.hi - self.lo
+        if span >= p.gate_min_amplitude_m:
+            level = self.lo + p.gate_level * span
+            if x < level <= x_prev:         # the descent through the level: a breath
+                t_down = t_prev + (t - t_prev) * (x_prev - level) / (x_prev - x) if x_prev > x else t
+                t_up = self._ascent(level, self._t_hi)
+                T = (t_down - t_up) / (1.0 - 2.0 * self.phi_q) if t_up is not None else math.nan
+                if p.gate_min_period_s <= T <= p.gate_max_period_s:
+                    # the smoothing's lag (a first-order low-pass delays slow signals by 1 / (2 pi f_c))
+                    self.start = 0.5 * (t_up + t_down) - 0.5 * T - self._lag_s
+                    self.period = T
+                    m = self.mean_period
+                    self.mean_period = T if m is None else m + p.gate_period_gain * (T - m)
+                    self._span_prev = span
+                    self.lo = self.hi = x       # the next breath's trough is looked for from here
+                    self._t_lo = self._t_hi = t
+                elif T < p.gate_min_period_s:
+                    # too short for a breath (a cough on top of one): forget the spike, keep the trough; the
+                    # peak is the breath's before the spike
+                    self.hi, self._t_hi = self._max_between(self._t_lo, self._foot(t_up))
+                    if self._span_prev is not None:   # a spike on the rise: the breath spans as the last one
+                        self.hi = max(self.hi, self.lo + self._span_prev)
+                else:
+                    self.lo = self.hi = x
+                    self._t_lo = self._t_hi = t
+        ph = None
+        if self.start is not None:
+            u = (t - self.start) / self.period
+            if u < 1.0:
+                ph = u
+            else:
+                u = (t - self.start - self.period) / self.mean_period   # the next breath, not yet detected
+                if u < p.gate_lost_cycles:
+                    ph = min(u, 1.0 - self.phi_q)
+        self.phase = ph
+        if ph is None:
+            self.gate = False
+        else:
             w = p.gate_half_width
             self.gate = ph < w or ph > 1.0 - w
-        else:
-            self.phase = None
-            self.gate = False
 
 
 class ForceHold:
@@ -193,7 +314,7 @@ class ForceHold:
         self.limit_n = force_limit_n
         self.backoff_n = p.backoff_fraction * force_limit_n
         self.period_s = period_s
-        self.gate_estimator = RespiratoryGate(p)
+        self.gate_estimator = RespiratoryGate(p, _SLOW * period_s)
         self._gains_dt = -1.0
         self._gains = (0.0,) * 5
         self.reset()
@@ -219,6 +340,7 @@ class ForceHold:
         self._integral = 0.0
         self._v_surface = 0.0
         self.anchor: tuple[float, float, float] | None = None  # where the hold started (TCP, base frame)
+        self._gate_origin = (0.0, 0.0, 0.0)   # the TCP where the hold started: the gate's signal's origin
         self.pressing = False
         self._was_pressing = False
         self._press_t = 0.0
@@ -291,7 +413,9 @@ class ForceHold:
         slow = self._k >= _SLOW
         if slow:
             self._k = 0
-            if f_probe is not None:
+            # the force's direction is the normal's only while the surface is (nearly) still: a moving surface
+            # (a breath's steep parts, a cough) drags the probe tangentially and friction tilts the force
+            if f_probe is not None and abs(self._v_surface) < p.normal_still_speed_mps:
                 self._update_normal(f_probe, vel, _SLOW * dt)
         nx, ny, nz = self.normal
         F = self.contact_force(f_probe, f_wrist, dt)
@@ -318,6 +442,7 @@ class ForceHold:
             self._integral = 0.0
             self._f_prev = F
             self.anchor = (pos[0], pos[1], pos[2]) if pos is not None else None
+            self._gate_origin = self.anchor or (0.0, 0.0, 0.0)
             self.gate_estimator.reset()
         if not self.holding:
             return v
@@ -330,7 +455,11 @@ class ForceHold:
                 vs = v_meas + dF / p.stiffness_n_per_m
                 self._v_surface += self._gains[3] * (vs - self._v_surface)
                 if slow:
-                    self.gate_estimator.update(t, x_n + F / p.stiffness_n_per_m, _SLOW * dt)
+                    # the normal position from where the hold started: the normal estimate's turning (its first
+                    # second on a tilted patient) moves it little, unlike x·n about the base's origin
+                    o = self._gate_origin
+                    x_rel = x_n - (o[0] * nx + o[1] * ny + o[2] * nz)
+                    self.gate_estimator.update(t, x_rel + F / p.stiffness_n_per_m, _SLOW * dt)
         grace = False
         if not self.in_contact:
             # lift-off: a hand pulling away ends the hold; else the loop goes on for a grace time, then a slow,
