@@ -257,6 +257,36 @@ def test_respiratory_gate_stays_closed_without_breathing():
         assert g.phase is None and not g.gate
 
 
+def test_normal_estimate_settles_on_the_slow_low_pass_and_still_follows_a_turning_surface():
+    p = HoldParams(mode="force")
+    hold = ForceHold(p, (0.0, 0.0, 1.0), 1.0, 0.5, 20.0, 0.002)
+    rng = np.random.default_rng(0)
+    dt, f_meas = 0.002, None
+
+    def n_true(t):            # tilted 10 deg about x, then turning 10 deg more about x over 2 s from t = 20 s
+        a = math.radians(10.0 + 10.0 * min(max((t - 20.0) / 2.0, 0.0), 1.0))
+        return np.array([0.0, math.sin(a), math.cos(a)])
+
+    err, err_fast = [], []
+    for i in range(int(26.0 / dt)):
+        t = i * dt
+        if i % 10 == 0:        # the 50 Hz probe, 0.1 N of noise across the normal (0.6 deg)
+            n = n_true(t)
+            f_meas = 10.0 * n + np.cross(n, rng.normal(0.0, 0.1, 3))
+        hold.apply([0.0] * 6, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], dt, list(f_meas), None, [0.0] * 3, t)
+        n = n_true(t)
+        err.append(math.degrees(math.acos(min(float(np.dot(hold.normal, n)), 1.0))))
+        err_fast.append(math.degrees(math.acos(min(float(np.dot(hold._normal_fast, n)), 1.0))))
+    err, err_fast = np.array(err), np.array(err_fast)
+    t = np.arange(len(err)) * dt
+    settled = (t > 12.0) & (t < 20.0)
+    assert err[(t > 2.0) & (t < 3.0)].max() < 3.0                     # left the vertical fallback at once
+    assert np.sqrt(np.mean(err[settled] ** 2)) < 0.6 * np.sqrt(np.mean(err_fast[settled] ** 2))
+    assert err[settled].max() < 0.15
+    assert err[(t > 21.0) & (t < 23.0)].max() < p.normal_agree_deg + 2.5   # follows the turn (5 deg/s)
+    assert err[t > 25.0].max() < p.normal_agree_deg
+
+
 # ---------------------------------------------------------------------------------------------- the twin
 def test_the_twin_phantom_follows_the_breathing_without_contact():
     from powersteer.twin import Twin

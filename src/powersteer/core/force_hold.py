@@ -7,7 +7,8 @@ touches the patient (hybrid force/motion control, wave-2 references §2):
 
 * the contact normal ``n`` is estimated online from the probe force's direction (low-passed, the direction of
   the probe's sliding removed so friction does not tilt it, and only while the surface is nearly still: a
-  breathing surface drags the probe and friction tilts the force); ``fixture.surface_normal_base`` is the
+  breathing surface drags the probe and friction tilts the force), fast at first in a contact and slow once
+  settled unless the fast low-pass turns away (a curved patient); ``fixture.surface_normal_base`` is the
   fallback before the first contact;
 * along ``n`` the velocity is a PI force loop on the contact force ``F_n = f·n`` about the target ``F_t``,
   plus the feedforward of the surface's velocity estimated online (the TCP's normal velocity plus the force's
@@ -83,6 +84,15 @@ class HoldParams(Section):
         "below this (the end-exhale and end-inhale of a breath; a moving surface drags the probe and friction "
         "tilts the force: on the twin's cylinder 3-4 deg on the exhale descent, 11 deg in a cough; half the "
         "quiet breath's steepest ~10 mm/s; tuned on the twin)", gt=0.0)
+    normal_settle_s: float = F(
+        3.0, "after this long in a contact the normal estimate low-passes at normal_slow_cutoff_hz (before: at "
+        "normal_cutoff_hz, to leave the fallback and the touch-down quickly; assumed)", ge=0.0)
+    normal_slow_cutoff_hz: float = F(
+        0.05, "low-pass of the normal estimate's direction once settled (averages the probe's noise: on the "
+        "twin's breathing scan the lateral jitter 0.0060 -> 0.0039 mm at 0.05 Hz; tuned on the twin)", gt=0.0)
+    normal_agree_deg: float = F(
+        2.0, "settled, the normal estimate still moves at normal_cutoff_hz while the fast low-pass is further "
+        "than this from it (a turning surface: a scan over a curved patient; assumed)", gt=0.0, le=30.0)
     slide_speed_mps: float = F(0.002, "tangential speed above which the sliding direction is removed from the "
                                "force's direction (friction; assumed)", gt=0.0)
     max_normal_speed_mps: float = F(
@@ -315,6 +325,7 @@ class ForceHold:
         self.backoff_n = p.backoff_fraction * force_limit_n
         self.period_s = period_s
         self.gate_estimator = RespiratoryGate(p, _SLOW * period_s)
+        self._agree_cos = math.cos(math.radians(p.normal_agree_deg))
         self._gains_dt = -1.0
         self._gains = (0.0,) * 5
         self.reset()
@@ -331,6 +342,8 @@ class ForceHold:
 
     def reset(self) -> None:
         self.normal = self.fallback
+        self._normal_fast = self.fallback   # the normal's fast low-pass (see _update_normal)
+        self._contact_s = 0.0               # how long this contact has lasted
         self.in_contact = False
         self.holding = False          # the hold has started (a contact was made); ends when the hand lifts
         self.target_n: float | None = None
@@ -368,10 +381,26 @@ class ForceHold:
         m = math.sqrt(fx * fx + fy * fy + fz * fz)
         if m < self.engage:
             return
-        a = _alpha(self.p.normal_cutoff_hz, dt)
-        nx += a * (fx / m - nx)
-        ny += a * (fy / m - ny)
-        nz += a * (fz / m - nz)
+        fx, fy, fz = fx / m, fy / m, fz / m
+        # two low-passes of the direction: the fast one (normal_cutoff_hz) leaves the fallback and follows a
+        # turning surface; once settled in a contact (normal_settle_s) the estimate is the slow one
+        # (normal_slow_cutoff_hz), unless the fast one is further than normal_agree_deg from it. The slow one
+        # averages the probe's noise (~0.06 deg in the fast one, which times the breathing's 10 mm normal motion
+        # was a scan's lateral jitter of a few micrometres)
+        p = self.p
+        a = _alpha(p.normal_cutoff_hz, dt)
+        gx, gy, gz = self._normal_fast
+        gx += a * (fx - gx)
+        gy += a * (fy - gy)
+        gz += a * (fz - gz)
+        m = math.sqrt(gx * gx + gy * gy + gz * gz)
+        gx, gy, gz = gx / m, gy / m, gz / m
+        self._normal_fast = (gx, gy, gz)
+        if self._contact_s >= p.normal_settle_s and gx * nx + gy * ny + gz * nz > self._agree_cos:
+            a = _alpha(p.normal_slow_cutoff_hz, dt)
+        nx += a * (fx - nx)
+        ny += a * (fy - ny)
+        nz += a * (fz - nz)
         m = math.sqrt(nx * nx + ny * ny + nz * nz)
         self.normal = (nx / m, ny / m, nz / m)
 
@@ -427,6 +456,7 @@ class ForceHold:
                 self.in_contact = True
             elif F < self.release:
                 self.in_contact = False
+        self._contact_s = self._contact_s + dt if self.in_contact else 0.0
         hand_n = 0.0 if hand is None else hand[0] * nx + hand[1] * ny + hand[2] * nz
         # pressing (or pulling) with hysteresis: on above the threshold, off below half of it, each for the dwell
         a_h = abs(hand_n) if hand is not None else 0.0
