@@ -108,34 +108,39 @@ def _policy() -> tuple[int, int]:
     return os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
 
 
-def test_normal_priority_inside_the_block_for_the_threads_started_there_then_fifo_again():
+def test_a_thread_priority_block_for_the_threads_started_there_then_the_callers_again():
     if not _fifo_permitted():
         pytest.skip("SCHED_FIFO not permitted here")
 
     def go():
         st = rt.apply_realtime(9)
         before = _policy()
-        child: list = []
-        with rt.normal_priority() as changed:
-            inside = _policy()
-            th = threading.Thread(target=lambda: child.append(_policy()))   # a middleware's own thread
-            th.start()
-            th.join()
-        after = _policy()
-        with rt.normal_priority() as changed_again:   # already normal inside: nothing to change
-            with rt.normal_priority() as nested:
+        seen = {}
+        for name, prio in (("normal", 0), ("below", 5)):
+            child: list = []
+            with rt.thread_priority(prio) as got:
+                inside = _policy()
+                th = threading.Thread(target=lambda c=child: c.append(_policy()))   # a middleware's own thread
+                th.start()
+                th.join()
+            seen[name] = (got, inside, child[0], _policy())
+        with rt.normal_priority():
+            with rt.normal_priority() as nested:   # already normal: nothing to change, nothing to restore
                 pass
+            still = _policy()
         st.restore()
-        return before, changed, inside, child[0], after, changed_again, nested
-    before, changed, inside, child, after, changed_again, nested = _in_thread(go)
-    assert before == (os.SCHED_FIFO, 9) and changed
-    assert inside == child == (os.SCHED_OTHER, 0)
-    assert after == (os.SCHED_FIFO, 9)
-    assert changed_again and not nested
+        return before, seen, nested, still
+    before, seen, nested, still = _in_thread(go)
+    assert before == (os.SCHED_FIFO, 9)
+    normal = (os.SCHED_OTHER, 0)
+    assert seen["normal"] == (normal, normal, normal, before)
+    assert seen["below"] == ((os.SCHED_FIFO, 5), (os.SCHED_FIFO, 5), (os.SCHED_FIFO, 5), before)
+    assert nested == normal and still == normal
 
 
-def _thread_policies() -> dict[int, int]:
-    """Every thread of this process: its scheduling policy (``/proc/self/task/<tid>/stat``, field 41)."""
+def _thread_policies() -> dict[int, tuple[int, int]]:
+    """Every thread of this process: its scheduling policy and real-time priority (``/proc/self/task/<tid>/stat``,
+    fields 41 and 40)."""
     out = {}
     for tid in os.listdir("/proc/self/task"):
         try:
@@ -143,21 +148,30 @@ def _thread_policies() -> dict[int, int]:
                 fields = f.read().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        out[int(tid)] = int(fields[38])   # field 41 of the whole line, 39 after the command name
+        out[int(tid)] = (int(fields[38]), int(fields[37]))   # after the command name, field N is at N - 3
     return out
 
 
-def test_the_ros_bridges_dds_threads_run_at_normal_priority_under_a_real_time_caller():
+def test_a_middleware_runs_below_the_loop():
+    assert rt.middleware_priority(80, 10) == 10
+    assert rt.middleware_priority(5, 10) == 4        # capped below the loop
+    assert rt.middleware_priority(1, 10) == 0        # no room below: normal scheduling
+    assert rt.middleware_priority(0, 10) == 0 and rt.middleware_priority(80, 0) == 0
+
+
+@pytest.mark.parametrize("dds, want", [(10, (os.SCHED_FIFO, 10)), (0, (os.SCHED_OTHER, 0))])
+def test_the_ros_bridges_dds_threads_run_below_the_loop_under_a_real_time_caller(dds, want):
     pytest.importorskip("rclpy", reason="the ROS 2 extra (make ros) is not installed")
     if not _fifo_permitted() or not os.path.isdir("/proc/self/task"):
         pytest.skip("SCHED_FIFO or /proc not available here")
-    from powersteer.config import Config
     from powersteer.ros.bridge import RosBridge
 
+    cfg = load_config(None, [f"ros.dds_priority={dds}"])   # run.realtime_priority 80: the loop's
+
     def go():
-        st = rt.apply_realtime(9)
+        st = rt.apply_realtime(cfg.run.realtime_priority)
         old = set(_thread_policies())
-        bridge = RosBridge(Config(), namespace="/ps_prio_test")
+        bridge = RosBridge(cfg, namespace="/ps_prio_test")
         try:
             bridge.prepare()
             new = {tid: pol for tid, pol in _thread_policies().items() if tid not in old}
@@ -167,6 +181,8 @@ def test_the_ros_bridges_dds_threads_run_at_normal_priority_under_a_real_time_ca
             st.restore()
         return new, mine
     new, mine = _in_thread(go)
-    assert mine == (os.SCHED_FIFO, 9)       # the caller's own policy is back
+    assert mine == (os.SCHED_FIFO, cfg.run.realtime_priority)   # the caller's own policy is back
     assert new, "creating a ROS 2 node started no thread"
-    assert set(new.values()) == {os.SCHED_OTHER}, new
+    # every thread the node started: at ros.dds_priority (below the loop's 80), or normal scheduling with 0;
+    # without thread_priority they all ran at the caller's SCHED_FIFO 80
+    assert set(new.values()) == {want}, new

@@ -33,6 +33,7 @@ from powersteer.config import Config  # noqa: E402
 from powersteer.emulators.system_process import system_ports  # noqa: E402
 from powersteer.emulators.ur import free_loopback_host  # noqa: E402
 from powersteer.record import TOPIC_COMMAND, TOPIC_ROBOT_STATE, read_log  # noqa: E402
+from powersteer.session.realtime import normal_priority  # noqa: E402
 from test_run_helpers import TEST_OVERRIDES, make_config  # noqa: E402
 
 pytestmark = pytest.mark.realtime
@@ -73,23 +74,27 @@ def bench_run(tmp_path_factory):
     for k, v in env_ros.items():
         mp.setenv(k, v)
     env = dict(os.environ, **env_ros, PYTHONPATH=str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("ps_bench_listener", context=ctx)
     got: dict[str, list] = {t: [] for t in TOPICS}
-    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    for topic, (typ, _f) in TOPICS.items():
-        node.create_subscription(typ, topic, lambda m, lst=got[topic]: lst.append((time.time(), m)), qos)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
     spinning = [True]
+    # this process's node stands in for a lab's node on another machine: at normal priority (its DDS threads and
+    # its spin thread), not at the real-time priority pytest runs these tests at (tests/conftest.py), where its
+    # thousand callbacks a second would take the cores from the bench's and the run's real-time threads
+    with normal_priority():
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx)
+        node = rclpy.create_node("ps_bench_listener", context=ctx)
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        for topic, (typ, _f) in TOPICS.items():
+            node.create_subscription(typ, topic, lambda m, lst=got[topic]: lst.append((time.time(), m)), qos)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
 
-    def spin() -> None:
-        while spinning[0] and ctx.ok():
-            ex.spin_once(timeout_sec=0.05)
+        def spin() -> None:
+            while spinning[0] and ctx.ok():
+                ex.spin_once(timeout_sec=0.05)
 
-    th = threading.Thread(target=spin, daemon=True)
-    th.start()
+        th = threading.Thread(target=spin, daemon=True)
+        th.start()
     cfg = make_config()
     over = [a for o in (*TEST_OVERRIDES, "twin.scenario.circles_turns=40") for a in ("--set", o)]
     host = free_loopback_host(system_ports(cfg))

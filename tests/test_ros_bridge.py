@@ -41,6 +41,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from powersteer.config import Config  # noqa: E402
 from powersteer.record import TOPIC_COMMAND, TOPIC_ROBOT_STATE, TOPIC_WRIST_RAW, read_log  # noqa: E402
+from powersteer.session.realtime import normal_priority  # noqa: E402
 
 pytestmark = pytest.mark.realtime
 
@@ -98,7 +99,13 @@ class Listener:
     publisher."""
 
     def __init__(self, topics: dict | None = None) -> None:
-        topics = TOPICS if topics is None else topics
+        # a lab's node on another machine: at normal priority (its DDS threads and its spin thread), not at the
+        # real-time priority pytest runs these tests at (tests/conftest.py), where its callbacks would take the
+        # cores from the run's real-time threads
+        with normal_priority():
+            self._start(TOPICS if topics is None else topics)
+
+    def _start(self, topics: dict) -> None:
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
         self.node = rclpy.create_node("ps_test_listener", context=self.ctx)

@@ -100,7 +100,7 @@ from powersteer.core.frames import rotvec_to_matrix
 from powersteer.core.types import FAULT_REASONS, Reason
 from powersteer.session.channels import SideChannelError, Snapshot, Tap
 from powersteer.session.goal import AssistInbox, PoseGoalLaw, rotvec_to_quaternion
-from powersteer.session.realtime import normal_priority
+from powersteer.session.realtime import middleware_priority, thread_priority
 
 if TYPE_CHECKING:
     from powersteer.session.session import Session
@@ -181,8 +181,9 @@ class RosBridge:
         self._tap = _NotedTap(self.rp.tap_snapshots)
         self._inbox = AssistInbox(self.rp.goal_timeout_s, PoseGoalLaw.from_config(self.rp)) if self.goal else None
         try:
-            # DDS's threads (discovery, transport), started here, at normal priority whatever this thread's policy
-            with normal_priority():
+            # DDS's threads (discovery, transport), started here: below the loop's priority, above normal load
+            # (ros.dds_priority), whatever this thread's policy
+            with thread_priority(middleware_priority(self.cfg.run.realtime_priority, self.rp.dds_priority)):
                 self._ctx = rclpy.Context()
                 rclpy.init(context=self._ctx)
                 self._node = rclpy.create_node(self.node_name, namespace=self.namespace, context=self._ctx)
@@ -617,7 +618,8 @@ class TwinStatePublisher:
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         try:
-            with normal_priority():   # DDS's threads must not compete with the emulated devices' real-time ones
+            # DDS's threads below the emulated devices' real-time ones (ros.dds_priority)
+            with thread_priority(middleware_priority(self.cfg.run.realtime_priority, self.rp.dds_priority)):
                 self._ctx = rclpy.Context()
                 rclpy.init(context=self._ctx)
                 self._node = rclpy.create_node("powersteer_emulate", namespace=self.namespace, context=self._ctx)

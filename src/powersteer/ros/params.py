@@ -39,6 +39,14 @@ class RosParams(Section):
         "(0.5 s, ros2_controllers) because the probe touches a patient",
         gt=0.0, le=5.0,
     )
+    dds_priority: int = F(
+        10, "SCHED_FIFO priority of the ROS 2 node's own threads (DDS discovery and transport, which deliver the "
+        "goals and the service calls) in a run at real-time priority: above normal load, so a goal arrives on a "
+        "busy PC; below the loop (run.realtime_priority 80), ur_rtde's threads and the emulated devices (70), so "
+        "they never compete with those (ur_rtde's real-time example leaves its other threads at normal priority; "
+        "10 assumed). Capped at run.realtime_priority - 1; with run.realtime_priority = 0, or 0 here: normal "
+        "scheduling", ge=0, le=98,
+    )
     service_timeout_s: float = F(
         1.0, "a stop/arm service waits this long for the loop's answer (the loop answers within one cycle; a "
         "loop that does not run answers nothing)", gt=0.0, le=60.0,

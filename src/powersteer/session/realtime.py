@@ -23,7 +23,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["RealtimeState", "apply_realtime", "process_realtime", "normal_priority", "PERMISSION_FIX"]
+__all__ = ["RealtimeState", "apply_realtime", "process_realtime", "thread_priority", "normal_priority",
+           "middleware_priority", "PERMISSION_FIX"]
 
 #: the operator's fix when SCHED_FIFO is refused (EPERM)
 PERMISSION_FIX = (
@@ -139,34 +140,53 @@ def apply_realtime(priority: int, affinity: tuple[int, ...] = (), lock_memory: b
 
 
 @contextmanager
-def normal_priority() -> Iterator[bool]:
-    """The calling thread at normal scheduling (SCHED_OTHER) inside the block, as it was after: for the set-up of a
-    middleware whose own threads (DDS discovery and transport) inherit the creating thread's policy and must not
-    compete with a real-time loop, whatever policy the process was started with (a child of a real-time process
-    inherits SCHED_FIFO). Yields whether the policy was changed; never raises for a refusal."""
+def thread_priority(priority: int) -> Iterator[tuple[int, int] | None]:
+    """The calling thread at SCHED_FIFO ``priority`` (0: normal scheduling, SCHED_OTHER) inside the block, as it
+    was after: for the set-up of a middleware whose own threads (DDS discovery and transport) inherit the creating
+    thread's policy, whatever policy the process was started with (a child of a real-time process inherits
+    SCHED_FIFO). Yields the (policy, priority) in force inside, or None where nothing could be changed; a refused
+    SCHED_FIFO leaves normal scheduling; never raises."""
     if not hasattr(os, "sched_setscheduler"):
-        yield False
+        yield None
         return
     try:
         policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
     except OSError:
-        yield False
+        yield None
         return
-    changed = False
-    if policy != os.SCHED_OTHER:
-        try:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-            changed = True
-        except OSError:
-            pass
+    want = (os.SCHED_FIFO, int(priority)) if priority > 0 else (os.SCHED_OTHER, 0)
+    got: tuple[int, int] | None = None
+    if (policy, param.sched_priority) == want:
+        got = want
+    else:
+        for pol, prio in (want, (os.SCHED_OTHER, 0)):
+            try:
+                os.sched_setscheduler(0, pol, os.sched_param(prio))
+                got = (pol, prio)
+                break
+            except OSError:
+                continue
     try:
-        yield changed
+        yield got
     finally:
-        if changed:
+        if got is not None and (policy, param.sched_priority) != got:
             try:
                 os.sched_setscheduler(0, policy, param)
             except OSError:
                 pass
+
+
+def normal_priority() -> Any:
+    """:func:`thread_priority` (0): the calling thread at normal scheduling inside the block."""
+    return thread_priority(0)
+
+
+def middleware_priority(run_priority: int, priority: int) -> int:
+    """The SCHED_FIFO priority for a middleware's own threads beside a loop at ``run_priority`` (0: the loop at
+    normal scheduling): ``priority`` capped at ``run_priority - 1``; 0 (normal scheduling) when either is 0."""
+    if run_priority <= 0 or priority <= 0:
+        return 0
+    return max(0, min(int(priority), int(run_priority) - 1))
 
 
 def process_realtime(pid: int, priority: int) -> int:
