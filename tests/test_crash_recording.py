@@ -31,7 +31,10 @@ class SimProcess:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "powersteer.cli", "sim", "--scenario", "circles", "--seconds", "60", "--realtime",
              "--no-plots", "--out", str(out), "--set", "bias.samples=100", "--set", "twin.scenario.circles_turns=40"],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True,
+            # SIGINT at its default in the child, as from a terminal: a background job of a non-interactive shell
+            # (nohup, `cmd &` in a script) starts with SIGINT ignored, which the child would inherit and keep
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         self.t_scenario = -1.0
         self.err: list[str] = []
         threading.Thread(target=self._read, daemon=True).start()
