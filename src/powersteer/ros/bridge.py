@@ -120,6 +120,19 @@ _GOAL_FRAMES = ("", FRAME_BASE)
 _HOLD_DIAG_KEYS = ("holding", "in_contact", "lift_off", "target_n", "force_n", "phase", "gate")
 
 
+def _dds_priority(cfg: Config) -> Any:
+    """The block in which a node is created: DDS's own threads (discovery, transport), which inherit the creating
+    thread's policy, at ``ros.dds_priority`` below ``run.realtime_priority`` (above normal load, below the loop and
+    the devices), whatever this thread's policy."""
+    return thread_priority(middleware_priority(cfg.run.realtime_priority, cfg.ros.dds_priority))
+
+
+def _force_hold(snap: Snapshot) -> dict | None:
+    """The cycle's contact-force hold state (the log's ``/control/hold``), None with the seed's pose hold."""
+    hold = snap.hold
+    return hold if hold is not None and hold.get("mode") == "force" else None
+
+
 class _NotedTap(Tap):
     """A tap that also keeps the newest operator's message (a service's answer quotes it)."""
 
@@ -181,9 +194,7 @@ class RosBridge:
         self._tap = _NotedTap(self.rp.tap_snapshots)
         self._inbox = AssistInbox(self.rp.goal_timeout_s, PoseGoalLaw.from_config(self.rp)) if self.goal else None
         try:
-            # DDS's threads (discovery, transport), started here: below the loop's priority, above normal load
-            # (ros.dds_priority), whatever this thread's policy
-            with thread_priority(middleware_priority(self.cfg.run.realtime_priority, self.rp.dds_priority)):
+            with _dds_priority(self.cfg):
                 self._ctx = rclpy.Context()
                 rclpy.init(context=self._ctx)
                 self._node = rclpy.create_node(self.node_name, namespace=self.namespace, context=self._ctx)
@@ -405,8 +416,8 @@ class RosBridge:
                 if qd is not None:
                     js.velocity = [float(a) for a in qd]
                 self._put("joint_states", js)
-        hold = snap.hold
-        if hold is not None and hold.get("mode") == "force":
+        hold = _force_hold(snap)
+        if hold is not None:
             ph = self._msg["float"]()
             ph.data = float(hold["phase"])
             self._put("breathing/phase", ph)
@@ -488,8 +499,8 @@ class RosBridge:
                    {"faults": ",".join(faults), "reasons": ",".join(reasons)}),
             status("loop", loop_level, "snapshots dropped" if self._tap.dropped else "ok", loop_values),
         ]
-        hold = snap.hold
-        if hold is not None and hold.get("mode") == "force":
+        hold = _force_hold(snap)
+        if hold is not None:
             arr.status.append(status("hold", ok, "holding the contact force" if hold["holding"] else "not holding",
                                      {k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in hold.items()
                                       if k in _HOLD_DIAG_KEYS}))
@@ -618,8 +629,7 @@ class TwinStatePublisher:
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         try:
-            # DDS's threads below the emulated devices' real-time ones (ros.dds_priority)
-            with thread_priority(middleware_priority(self.cfg.run.realtime_priority, self.rp.dds_priority)):
+            with _dds_priority(self.cfg):   # below the emulated devices' real-time threads
                 self._ctx = rclpy.Context()
                 rclpy.init(context=self._ctx)
                 self._node = rclpy.create_node("powersteer_emulate", namespace=self.namespace, context=self._ctx)

@@ -252,12 +252,11 @@ class WallClockRun:
         """Start up, run, shut down. Returns the exit code; never raises for device or operator problems."""
         wall0 = time.monotonic()
         rc = self.cfg.run
-        # the side channels' set-up first, at normal priority: the threads a middleware starts for itself (DDS's
-        # discovery and transport threads, which never hold the interpreter's lock) inherit their creator's policy
-        # and must not compete with the loop. The channels' own Python threads start with the session, from the
-        # loop's thread, and inherit its priority: a thread that holds the interpreter's lock at normal priority
-        # and is preempted by a busy machine would keep the real-time loop waiting for the lock. Then the loop's
-        # thread at real-time priority before the devices' threads start (they inherit it)
+        # the side channels' session-free set-up first (a ROS 2 node), before any device: it can hold the
+        # interpreter past a connected robot's 0.1 s watchdog; a channel sets its middleware's own threads'
+        # priority itself (ros.dds_priority). Their Python threads start with the session, from the loop's thread,
+        # and inherit its priority. Then the loop's thread at real-time priority before the devices' threads start
+        # (they inherit it)
         try:
             self._prepare_channels()
         except RunError as exc:
